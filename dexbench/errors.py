@@ -1,0 +1,25 @@
+"""Error types. Every message names the cause and the fix in one line."""
+
+
+class DexBenchError(Exception):
+    """Base class of all DexBench errors."""
+
+
+class DataRootError(DexBenchError):
+    """The data root is missing or does not hold what was asked for."""
+
+
+class AssetError(DexBenchError):
+    """An asset (mesh, hand model) is missing or cannot be built."""
+
+
+class ReferenceFormatError(DexBenchError):
+    """A reference file is truncated, corrupt or violates the format (SPEC §3)."""
+
+
+class UnknownTaskError(DexBenchError):
+    """A task id does not parse or names no registered task."""
+
+
+class ActionError(DexBenchError, ValueError):
+    """An action has the wrong shape or non-finite values."""
