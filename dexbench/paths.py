@@ -1,7 +1,7 @@
 """Where DexBench finds shared data and keeps its cache.
 
-- Data root: ``$DEXBENCH_DATA``; when unset, ``../shared/data`` beside the checkout (the parent of
-  the package's repository root) if it exists; else none. Nothing in DexBench needs it: built-in
+- Data root: ``$DEXBENCH_DATA``; when unset, ``../shared/data`` beside the checkout (of the package's
+  repository, or of the working directory) if it exists; else none. Nothing in DexBench needs it: built-in
   assets and references are generated.
 - Cache: ``$DEXBENCH_CACHE``; when unset, the user cache directory (``platformdirs``) + ``dexbench``.
 """
@@ -29,9 +29,10 @@ def data_root(required: bool = False) -> Path | None:
                 "shared/data (dexycb_vividex/, ycb/, tcdm_grab/) or unset it"
             )
         return None
-    default = _REPO_ROOT.parent / "shared" / "data"
-    if default.is_dir():
-        return default
+    for base in (_REPO_ROOT, Path.cwd()):
+        default = base.parent / "shared" / "data"
+        if default.is_dir():
+            return default
     if required:
         raise DataRootError(
             "no data root: set DEXBENCH_DATA to a folder laid out like shared/data "
