@@ -1,0 +1,178 @@
+"""Compose a DexBench scene with `mujoco.MjSpec`: table, lights, cameras, hand, objects, goal.
+
+World frame (SPEC §2): z up, table top at z = 0. Physics defaults: timestep 0.0025 s, elliptic
+friction cones, 10 substeps per 40 Hz control step (the env owns the substep count).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import trimesh
+
+from dexbench.assets.hands.spec import LINK_GROUPS, HandSpec
+
+TIMESTEP = 0.0025  # s
+#: Solver settings of the project that produced the DexYCB-derived references (shared/README).
+SOLVER_ITERATIONS = 20
+NOSLIP_ITERATIONS = 20
+IMPRATIO = 10.0  # *choice*: the source used 300; 10 keeps grasps firm and the solver cheaper
+OBJECT_FRICTION = (1.0, 0.5, 0.01)
+OBJECT_MARGIN = 0.003  # m, object contact margin as in the source project
+TABLE_HALF = (0.6, 0.6, 0.025)  # m
+SCENE_VERSION = 1
+
+
+@dataclass
+class SceneIndex:
+    """Index arrays into a compiled scene, resolved once (no name lookups on the hot path)."""
+
+    robot_qpos: np.ndarray  # (nq_hand,) qpos addresses in HandSpec.joints order
+    robot_dof: np.ndarray  # (nq_hand,) dof addresses
+    actuators: np.ndarray  # (nq_hand,) actuator ids, joint order
+    object_qpos: list[int]  # per object: qpos address of its free joint (7 values)
+    object_dof: list[int]  # per object: dof address of its free joint (6 values)
+    object_body: np.ndarray  # (K,) body ids
+    keypoint_site: np.ndarray  # (M,) site ids: palm, thumb, index, middle, ring, little
+    geom_link: np.ndarray  # (ngeom,) link group index (LINK_GROUPS), -1 for non-hand geoms
+    geom_object: np.ndarray  # (ngeom,) object index, -1 for non-object geoms
+    table_geom: int
+    goal_mocap: int  # mocap index of the goal marker
+
+
+def _add_object(spec: mujoco.MjSpec, k: int, asset) -> None:
+    name = f"object{k}"
+    body = spec.worldbody.add_body(name=name, pos=[0.0, 0.3 * k, asset.rest_height])
+    body.add_freejoint(name=f"{name}_free")
+    # Inertia from the collision pieces (uniform density, union treated as the sum of pieces).
+    pieces = [trimesh.load(str(p), force="mesh") for p in asset.collision_meshes]
+    volume = sum(abs(p.volume) for p in pieces)
+    density = asset.mass / max(volume, 1e-9)
+    mesh = trimesh.util.concatenate(pieces)
+    mesh.density = density
+    props = mesh.mass_properties
+    body.explicitinertial = True
+    body.mass = float(asset.mass)
+    body.ipos = np.asarray(props.center_mass, dtype=float)
+    inertia = np.asarray(props.inertia, dtype=float) * asset.mass / max(props.mass, 1e-12)
+    body.fullinertia = [inertia[0, 0], inertia[1, 1], inertia[2, 2],
+                        inertia[0, 1], inertia[0, 2], inertia[1, 2]]
+    vis = spec.add_mesh(name=f"{name}_visual", file=str(asset.visual_mesh))
+    vis.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+    body.add_geom(name=f"{name}_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=vis.name,
+                  contype=0, conaffinity=0, group=1, density=0, rgba=_object_rgba(k))
+    for i, piece in enumerate(asset.collision_meshes):
+        mname = f"{name}_piece{i}"
+        spec.add_mesh(name=mname, file=str(piece))
+        body.add_geom(name=mname, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mname, group=3,
+                      friction=list(OBJECT_FRICTION), margin=OBJECT_MARGIN, condim=4,
+                      density=0, rgba=[0.5, 0.5, 0.5, 0.3])
+
+
+def _object_rgba(k: int) -> list[float]:
+    palette = ([0.85, 0.65, 0.13, 1.0], [0.2, 0.45, 0.8, 1.0], [0.75, 0.25, 0.25, 1.0])
+    return palette[k % len(palette)]
+
+
+def _add_hand(spec: mujoco.MjSpec, hand: HandSpec) -> None:
+    hspec = hand.model()
+    frame = spec.worldbody.add_frame()
+    frame.attach_body(hspec.body(hand.root_body), "", "")
+    for j in hand.joints:
+        joint = spec.joint(j)
+        if j in hand.joint_ranges:
+            joint.range = list(hand.joint_ranges[j])
+            joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+        lo, hi = joint.range
+        kp, kv = hand.kp[j], hand.kv.get(j, 0.0)
+        act = spec.add_actuator(name=f"A_{j}", target=j, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        act.gainprm[0] = kp
+        act.biasprm[:3] = [0.0, -kp, -kv]
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.ctrlrange = [lo, hi]
+        if j in hand.force_limits:
+            f = hand.force_limits[j]
+            act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            act.forcerange = [-f, f]
+    root = spec.body(hand.root_body)
+    for body in [root, *root.find_all(mujoco.mjtObj.mjOBJ_BODY)]:
+        body.gravcomp = 1.0
+    for i, kpt in enumerate(hand.keypoints):
+        spec.body(kpt.body).add_site(name=f"dexbench_kp{i}", pos=list(kpt.pos), size=[0.004],
+                                     group=4, rgba=[0.1, 0.9, 0.1, 0.6])
+
+
+def build_scene(hand: HandSpec, objects: Sequence) -> tuple[mujoco.MjModel, SceneIndex]:
+    """Compile hand + objects (ObjectAssets) into a model and resolve its `SceneIndex`."""
+    spec = mujoco.MjSpec()
+    spec.modelname = "dexbench"
+    opt = spec.option
+    opt.timestep = TIMESTEP
+    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    opt.impratio = IMPRATIO
+    opt.iterations = SOLVER_ITERATIONS
+    opt.noslip_iterations = NOSLIP_ITERATIONS
+    spec.visual.global_.offwidth = 640
+    spec.visual.global_.offheight = 480
+    spec.compiler.degree = False
+
+    world = spec.worldbody
+    world.add_light(pos=[0.0, -0.6, 2.0], dir=[0.0, 0.3, -1.0], diffuse=[0.7, 0.7, 0.7])
+    world.add_light(pos=[1.0, 1.0, 2.5], dir=[-0.4, -0.4, -1.0], diffuse=[0.3, 0.3, 0.3])
+    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[2, 2, 0.1],
+                   pos=[0, 0, -0.75], rgba=[0.3, 0.35, 0.4, 1.0])
+    world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(TABLE_HALF),
+                   pos=[0, 0, -TABLE_HALF[2]], rgba=[0.8, 0.78, 0.74, 1.0],
+                   friction=list(OBJECT_FRICTION))
+    world.add_camera(name="front", pos=[0.0, 0.75, 0.55], xyaxes=[-1, 0, 0, 0, -0.55, 0.83])
+    world.add_camera(name="side", pos=[0.8, -0.15, 0.45], xyaxes=[0, 1, 0, -0.45, 0, 0.9])
+    goal = world.add_body(name="goal", mocap=True, pos=[0.0, 0.0, 0.2])
+    goal.add_geom(name="goal_marker", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.02],
+                  contype=0, conaffinity=0, group=2, density=0, rgba=[0.1, 0.9, 0.2, 0.35])
+
+    _add_hand(spec, hand)
+    for k, asset in enumerate(objects):
+        _add_object(spec, k, asset)
+    model = spec.compile()
+    return model, _index(model, hand, len(objects))
+
+
+def _index(model: mujoco.MjModel, hand: HandSpec, n_objects: int) -> SceneIndex:
+    jid = [model.joint(j).id for j in hand.joints]
+    geom_link = np.full(model.ngeom, -1, dtype=np.int64)
+    geom_object = np.full(model.ngeom, -1, dtype=np.int64)
+    object_body = np.array([model.body(f"object{k}").id for k in range(n_objects)], dtype=int)
+    for g in range(model.ngeom):
+        name = model.geom(g).name
+        if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
+            continue
+        for prefix, group in hand.geom_groups.items():
+            if name.startswith(prefix):
+                geom_link[g] = group
+                break
+        body = model.geom_bodyid[g]
+        hits = np.nonzero(object_body == body)[0]
+        if hits.size:
+            geom_object[g] = hits[0]
+    assert len(LINK_GROUPS) == 6
+    return SceneIndex(
+        robot_qpos=model.jnt_qposadr[jid].copy(),
+        robot_dof=model.jnt_dofadr[jid].copy(),
+        actuators=np.array([model.actuator(f"A_{j}").id for j in hand.joints], dtype=int),
+        object_qpos=[int(model.jnt_qposadr[model.joint(f"object{k}_free").id])
+                     for k in range(n_objects)],
+        object_dof=[int(model.jnt_dofadr[model.joint(f"object{k}_free").id])
+                    for k in range(n_objects)],
+        object_body=object_body,
+        keypoint_site=np.array([model.site(f"dexbench_kp{i}").id
+                                for i in range(len(hand.keypoints))], dtype=int),
+        geom_link=geom_link,
+        geom_object=geom_object,
+        table_geom=model.geom("table").id,
+        goal_mocap=int(model.body_mocapid[model.body("goal").id]),
+    )
