@@ -60,13 +60,15 @@ def _add_object(spec: mujoco.MjSpec, k: int, asset) -> None:
     inertia = np.asarray(props.inertia, dtype=float) * asset.mass / max(props.mass, 1e-12)
     body.fullinertia = [inertia[0, 0], inertia[1, 1], inertia[2, 2],
                         inertia[0, 1], inertia[0, 2], inertia[1, 2]]
-    vis = spec.add_mesh(name=f"{name}_visual", file=str(asset.visual_mesh))
+    # Explicit unit scale: hand models set mesh scale defaults (Adroit: 0.001) that must not
+    # apply to object meshes, which are in metres.
+    vis = spec.add_mesh(name=f"{name}_visual", file=str(asset.visual_mesh), scale=[1, 1, 1])
     vis.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
     body.add_geom(name=f"{name}_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=vis.name,
                   contype=0, conaffinity=0, group=1, density=0, rgba=_object_rgba(k))
     for i, piece in enumerate(asset.collision_meshes):
         mname = f"{name}_piece{i}"
-        spec.add_mesh(name=mname, file=str(piece))
+        spec.add_mesh(name=mname, file=str(piece), scale=[1, 1, 1])
         body.add_geom(name=mname, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mname, group=3,
                       friction=list(OBJECT_FRICTION), margin=OBJECT_MARGIN, condim=4,
                       density=0, rgba=[0.5, 0.5, 0.5, 0.3])
@@ -77,10 +79,7 @@ def _object_rgba(k: int) -> list[float]:
     return palette[k % len(palette)]
 
 
-def _add_hand(spec: mujoco.MjSpec, hand: HandSpec) -> None:
-    hspec = hand.model()
-    frame = spec.worldbody.add_frame()
-    frame.attach_body(hspec.body(hand.root_body), "", "")
+def _setup_hand(spec: mujoco.MjSpec, hand: HandSpec) -> None:
     for j in hand.joints:
         joint = spec.joint(j)
         if j in hand.joint_ranges:
@@ -109,8 +108,8 @@ def _add_hand(spec: mujoco.MjSpec, hand: HandSpec) -> None:
 
 def build_scene(hand: HandSpec, objects: Sequence) -> tuple[mujoco.MjModel, SceneIndex]:
     """Compile hand + objects (ObjectAssets) into a model and resolve its `SceneIndex`."""
-    spec = mujoco.MjSpec()
-    spec.modelname = "dexbench"
+    spec = hand.model()  # the hand's own spec is the base: its defaults and assets stay intact
+    spec.modelname = f"dexbench_{hand.name}"
     opt = spec.option
     opt.timestep = TIMESTEP
     opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
@@ -135,7 +134,7 @@ def build_scene(hand: HandSpec, objects: Sequence) -> tuple[mujoco.MjModel, Scen
     goal.add_geom(name="goal_marker", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.02],
                   contype=0, conaffinity=0, group=2, density=0, rgba=[0.1, 0.9, 0.2, 0.35])
 
-    _add_hand(spec, hand)
+    _setup_hand(spec, hand)
     for k, asset in enumerate(objects):
         _add_object(spec, k, asset)
     model = spec.compile()
