@@ -514,6 +514,12 @@ def read_npz(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
         )
     cause = ""
     try:
+        with open(path, "rb") as f:
+            magic = f.read(4)
+        if magic[:2] != b"PK":
+            what = "a .npy array" if magic == b"\x93NUM" else (
+                "an empty file" if not magic else f"starts with {magic!r}")
+            raise ValueError(f"not a zip archive: {what}")
         data = np.load(path, allow_pickle=False)
         if not isinstance(data, np.lib.npyio.NpzFile):
             cause = "a .npy array, not an .npz archive"
@@ -522,7 +528,8 @@ def read_npz(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
                 return {k: data[k] for k in data.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, KeyError,
             NotImplementedError, RuntimeError) as exc:
-        cause = f"{type(exc).__name__}: {exc}".splitlines()[0]
+        kind = "zlib.error" if isinstance(exc, zlib.error) else type(exc).__name__
+        cause = f"{kind}: {exc}".splitlines()[0]
     raise ReferenceFormatError(
         f"{path}: not a readable reference .npz ({cause}); re-import or re-download it"
     )

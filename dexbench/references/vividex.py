@@ -169,6 +169,11 @@ def load_vividex(path: str | os.PathLike[str]) -> Reference:
             fail(key, f"has shape {a.shape}, expected {shape} (T={T} from robot_qpos)")
         if a.dtype.kind not in "fiu":
             fail(key, f"has dtype {a.dtype}, expected numbers")
+        if not np.isfinite(a).all():
+            fail(key, f"has NaN/inf (first at frame {int(np.argwhere(~np.isfinite(a))[0][0])})")
+    norms = np.linalg.norm(np.asarray(data["object_orientation"], dtype=np.float64), axis=-1)
+    if (norms < 1e-6).any():
+        fail("object_orientation", f"has a zero quaternion at frame {int(np.argmax(norms < 1e-6))}")
     if "length" in data:
         length = ints("length")
         if length != T:
