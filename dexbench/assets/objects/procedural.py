@@ -160,7 +160,8 @@ def _tube(
             t = (s + 1) % sections
             faces += [(c0, t, s), (c1, last + s, last + t)]
     mesh = trimesh.Trimesh(verts, np.array(faces), process=True)
-    trimesh.repair.fix_normals(mesh)
+    if mesh.volume < 0:
+        mesh.invert()
     pieces = []
     if decomposition == "pieces":
         bounds = np.linspace(0, n_seg, n_pieces + 1).round().astype(int)

@@ -1,0 +1,96 @@
+"""Load an object asset by name: the real YCB mesh when the data root has it, else procedural."""
+
+from __future__ import annotations
+
+import functools
+import time
+from pathlib import Path
+from typing import Literal
+
+import trimesh
+
+from dexbench.assets.cache import build_once
+from dexbench.assets.objects import procedural
+from dexbench.assets.objects.asset import ObjectAsset, asset_from_entry, write_entry
+from dexbench.assets.objects.catalogue import ObjectInfo, lookup
+from dexbench.assets.objects.decompose import COACD_SETTINGS, coacd_pieces, convex_hull_piece
+from dexbench.assets.objects.mesh_import import import_ycb_mesh
+from dexbench.paths import cache_dir
+from dexbench.paths import data_root as default_data_root
+
+
+def procedural_key(info: ObjectInfo) -> dict:
+    """Cache key parts of a procedural object: generator version and the object's parameters."""
+    return {
+        "kind": "procedural",
+        "generator": procedural.GENERATOR_VERSION,
+        "object": info.ycb_name,
+        "bounds": info.bounds_m,
+        "mass": info.mass_kg,
+        "coacd": COACD_SETTINGS,
+    }
+
+
+def _build_procedural_entry(info: ObjectInfo, tmp: Path) -> dict:
+    t0 = time.perf_counter()
+    parts = procedural.object_parts(info)
+    pieces: list[trimesh.Trimesh] = []
+    for part in parts:
+        if part.decomposition == "hull":
+            pieces.append(convex_hull_piece(part.mesh))
+        elif part.decomposition == "pieces":
+            pieces.extend(part.pieces)
+        else:
+            pieces.extend(coacd_pieces(part.mesh))
+    visual = trimesh.util.concatenate([p.mesh for p in parts])
+    return write_entry(
+        tmp,
+        source="procedural",
+        visual=visual,
+        pieces=pieces,
+        mass=info.mass_kg,
+        extra={"object": info.id, "build_seconds": time.perf_counter() - t0},
+    )
+
+
+def build_procedural(info: ObjectInfo) -> ObjectAsset:
+    """The procedural asset of ``info`` (built once into the cache; mass = catalogue mass)."""
+    entry, manifest = build_once(
+        "objects", procedural_key(info), lambda tmp: _build_procedural_entry(info, tmp)
+    )
+    return asset_from_entry(info, entry, manifest)
+
+
+@functools.lru_cache(maxsize=256)
+def _load(ycb_name: str, real_dir: str | None, cache: str) -> ObjectAsset:
+    info = lookup(ycb_name)
+    if real_dir is not None:
+        return import_ycb_mesh(Path(real_dir), info)
+    return build_procedural(info)
+
+
+def load_object(
+    name: str,
+    data_root: Path | str | None | Literal["auto"] = "auto",
+    prefer_real: bool = True,
+) -> ObjectAsset:
+    """The asset of object ``name`` (short name, YCB name or ``ycb/...`` id).
+
+    ``data_root="auto"`` uses :func:`dexbench.paths.data_root`; ``None`` means no data. With
+    ``prefer_real`` and ``<data_root>/ycb/<ycb_name>/textured.obj`` present, the real mesh is
+    imported (contact pieces for collision when present); otherwise the procedural mesh is used.
+    Results are cached on disk and in process.
+    """
+    info = lookup(name)
+    root = default_data_root() if data_root == "auto" else data_root
+    real_dir = None
+    if prefer_real and root is not None:
+        candidate = Path(root) / "ycb" / info.ycb_name
+        if (candidate / "textured.obj").is_file():
+            real_dir = str(candidate.resolve())
+    return _load(info.ycb_name, real_dir, str(cache_dir()))
+
+
+def clear_memory_cache() -> None:
+    """Forget in-process results of :func:`load_object` (the disk cache is kept)."""
+    _load.cache_clear()
