@@ -22,7 +22,7 @@ NOSLIP_ITERATIONS = 20
 IMPRATIO = 10.0  # *choice*: the source used 300; 10 keeps grasps firm and the solver cheaper
 OBJECT_FRICTION = (1.0, 0.5, 0.01)
 OBJECT_MARGIN = 0.003  # m, object contact margin as in the source project
-TABLE_HALF = (0.6, 0.6, 0.025)  # m
+TABLE_HALF = (0.45, 0.45, 0.025)  # m, the Adroit relocate table the references were made on
 SCENE_VERSION = 1
 
 
@@ -58,20 +58,42 @@ def _add_object(spec: mujoco.MjSpec, k: int, asset) -> None:
     body.mass = float(asset.mass)
     body.ipos = np.asarray(props.center_mass, dtype=float)
     inertia = np.asarray(props.inertia, dtype=float) * asset.mass / max(props.mass, 1e-12)
-    body.fullinertia = [inertia[0, 0], inertia[1, 1], inertia[2, 2],
-                        inertia[0, 1], inertia[0, 2], inertia[1, 2]]
+    body.fullinertia = [
+        inertia[0, 0],
+        inertia[1, 1],
+        inertia[2, 2],
+        inertia[0, 1],
+        inertia[0, 2],
+        inertia[1, 2],
+    ]
     # Explicit unit scale: hand models set mesh scale defaults (Adroit: 0.001) that must not
     # apply to object meshes, which are in metres.
     vis = spec.add_mesh(name=f"{name}_visual", file=str(asset.visual_mesh), scale=[1, 1, 1])
     vis.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
-    body.add_geom(name=f"{name}_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=vis.name,
-                  contype=0, conaffinity=0, group=1, density=0, rgba=_object_rgba(k))
+    body.add_geom(
+        name=f"{name}_visual",
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname=vis.name,
+        contype=0,
+        conaffinity=0,
+        group=1,
+        density=0,
+        rgba=_object_rgba(k),
+    )
     for i, piece in enumerate(asset.collision_meshes):
         mname = f"{name}_piece{i}"
         spec.add_mesh(name=mname, file=str(piece), scale=[1, 1, 1])
-        body.add_geom(name=mname, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mname, group=3,
-                      friction=list(OBJECT_FRICTION), margin=OBJECT_MARGIN, condim=4,
-                      density=0, rgba=[0.5, 0.5, 0.5, 0.3])
+        body.add_geom(
+            name=mname,
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=mname,
+            group=3,
+            friction=list(OBJECT_FRICTION),
+            margin=OBJECT_MARGIN,
+            condim=4,
+            density=0,
+            rgba=[0.5, 0.5, 0.5, 0.3],
+        )
 
 
 def _object_rgba(k: int) -> list[float]:
@@ -102,8 +124,13 @@ def _setup_hand(spec: mujoco.MjSpec, hand: HandSpec) -> None:
     for body in [root, *root.find_all(mujoco.mjtObj.mjOBJ_BODY)]:
         body.gravcomp = 1.0
     for i, kpt in enumerate(hand.keypoints):
-        spec.body(kpt.body).add_site(name=f"dexbench_kp{i}", pos=list(kpt.pos), size=[0.004],
-                                     group=4, rgba=[0.1, 0.9, 0.1, 0.6])
+        spec.body(kpt.body).add_site(
+            name=f"dexbench_kp{i}",
+            pos=list(kpt.pos),
+            size=[0.004],
+            group=4,
+            rgba=[0.1, 0.9, 0.1, 0.6],
+        )
 
 
 def build_scene(hand: HandSpec, objects: Sequence) -> tuple[mujoco.MjModel, SceneIndex]:
@@ -123,16 +150,34 @@ def build_scene(hand: HandSpec, objects: Sequence) -> tuple[mujoco.MjModel, Scen
     world = spec.worldbody
     world.add_light(pos=[0.0, -0.6, 2.0], dir=[0.0, 0.3, -1.0], diffuse=[0.7, 0.7, 0.7])
     world.add_light(pos=[1.0, 1.0, 2.5], dir=[-0.4, -0.4, -1.0], diffuse=[0.3, 0.3, 0.3])
-    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[2, 2, 0.1],
-                   pos=[0, 0, -0.75], rgba=[0.3, 0.35, 0.4, 1.0])
-    world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(TABLE_HALF),
-                   pos=[0, 0, -TABLE_HALF[2]], rgba=[0.8, 0.78, 0.74, 1.0],
-                   friction=list(OBJECT_FRICTION))
+    world.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[2, 2, 0.1],
+        pos=[0, 0, -0.75],
+        rgba=[0.3, 0.35, 0.4, 1.0],
+    )
+    world.add_geom(
+        name="table",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=list(TABLE_HALF),
+        pos=[0, 0, -TABLE_HALF[2]],
+        rgba=[0.8, 0.78, 0.74, 1.0],
+        friction=list(OBJECT_FRICTION),
+    )
     world.add_camera(name="front", pos=[0.0, 0.75, 0.55], xyaxes=[-1, 0, 0, 0, -0.55, 0.83])
     world.add_camera(name="side", pos=[0.8, -0.15, 0.45], xyaxes=[0, 1, 0, -0.45, 0, 0.9])
     goal = world.add_body(name="goal", mocap=True, pos=[0.0, 0.0, 0.2])
-    goal.add_geom(name="goal_marker", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.02],
-                  contype=0, conaffinity=0, group=2, density=0, rgba=[0.1, 0.9, 0.2, 0.35])
+    goal.add_geom(
+        name="goal_marker",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[0.02],
+        contype=0,
+        conaffinity=0,
+        group=2,
+        density=0,
+        rgba=[0.1, 0.9, 0.2, 0.35],
+    )
 
     _setup_hand(spec, hand)
     for k, asset in enumerate(objects):
@@ -163,13 +208,16 @@ def _index(model: mujoco.MjModel, hand: HandSpec, n_objects: int) -> SceneIndex:
         robot_qpos=model.jnt_qposadr[jid].copy(),
         robot_dof=model.jnt_dofadr[jid].copy(),
         actuators=np.array([model.actuator(f"A_{j}").id for j in hand.joints], dtype=int),
-        object_qpos=[int(model.jnt_qposadr[model.joint(f"object{k}_free").id])
-                     for k in range(n_objects)],
-        object_dof=[int(model.jnt_dofadr[model.joint(f"object{k}_free").id])
-                    for k in range(n_objects)],
+        object_qpos=[
+            int(model.jnt_qposadr[model.joint(f"object{k}_free").id]) for k in range(n_objects)
+        ],
+        object_dof=[
+            int(model.jnt_dofadr[model.joint(f"object{k}_free").id]) for k in range(n_objects)
+        ],
         object_body=object_body,
-        keypoint_site=np.array([model.site(f"dexbench_kp{i}").id
-                                for i in range(len(hand.keypoints))], dtype=int),
+        keypoint_site=np.array(
+            [model.site(f"dexbench_kp{i}").id for i in range(len(hand.keypoints))], dtype=int
+        ),
         geom_link=geom_link,
         geom_object=geom_object,
         table_geom=model.geom("table").id,

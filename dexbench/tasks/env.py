@@ -1,0 +1,416 @@
+"""`DexEnv`: the Gymnasium environment shared by every task family.
+
+One control step (40 Hz) = ``n_substeps`` (10) physics steps of 0.0025 s. Episode frame k (after
+k steps) is compared with reference frame min(k, T − 1); frames k ≤ ``pregrasp_step`` are the
+pre-grasp phase. The episode terminates (failure) when, after the pre-grasp phase, the object is
+more than 0.25 m from its reference, or when the physics becomes non-finite
+(``info["physics_error"]``); it is truncated at the family's horizon.
+
+Actions are in [−1, 1]^nu. ``action_mode="absolute"``: joint targets = the actuator control
+ranges mapped linearly. ``action_mode="residual"``: targets = the reference's joint targets for
+the next frame + ``RESIDUAL_SCALE`` × action × half the control range (ManipTrans / CHORD).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from dexbench.assets.hands import HandSpec
+from dexbench.assets.scene import build_scene
+from dexbench.errors import ActionError
+from dexbench.references.reference import Reference
+from dexbench.rewards import ComposedReward, StepContext
+from dexbench.tasks.family import EpisodeRecord, Family
+
+N_SUBSTEPS = 10
+FAILURE_DISTANCE = 0.25  # m, object–reference distance that ends an episode after pre-grasp
+RESIDUAL_SCALE = 0.1  # *choice*: residual actions span ±10 % of each control range
+SETTLE_STEPS = 40  # physics steps (0.1 s) that let the object settle at reset, hand held
+AUGMENT_YAW = math.pi / 12  # rad, ±15° (ViViDex augmentation), off by default
+AUGMENT_SHIFT = 0.05  # m, ± xy shift, off by default
+ENV_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Task:
+    """Everything a `DexEnv` needs: family, reference, hand, object assets, and the id."""
+
+    task_id: str
+    family: Family
+    reference: Reference
+    hand: HandSpec
+    objects: tuple  # ObjectAsset per reference object
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = np.empty(4)
+    mujoco.mju_mulQuat(out, a, b)
+    return out
+
+
+class DexEnv(gym.Env):
+    """A DexBench task as a Gymnasium environment (state observations).
+
+    ``obs_layout`` maps observation field names to slices. ``model``, ``data`` and
+    ``n_substeps`` are public so anyone can measure the physics cost.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 40}
+
+    def __init__(
+        self,
+        task: Task,
+        reward: str | None = None,
+        action_mode: str = "absolute",
+        augment: bool = False,
+        render_mode: str | None = None,
+        camera: str = "front",
+    ) -> None:
+        if action_mode not in ("absolute", "residual"):
+            raise ValueError(f"action_mode={action_mode!r}: use 'absolute' or 'residual'")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode={render_mode!r}: use None or 'rgb_array'")
+        self.task = task
+        self.task_id = task.task_id
+        self.family = task.family
+        self.reference = task.reference
+        self.hand = task.hand
+        self.action_mode = action_mode
+        self.augment = augment
+        self.render_mode = render_mode
+        self.camera = camera
+        self.reward_spec = reward or task.family.default_reward
+        self.reward_fn = ComposedReward(self.reward_spec)
+        self.n_substeps = N_SUBSTEPS
+
+        self.model, self.index = build_scene(task.hand, task.objects)
+        self.data = mujoco.MjData(self.model)
+        self.control_dt = self.model.opt.timestep * self.n_substeps
+        self._renderer = None
+        self._prepare_reference()
+        self._define_spaces()
+        self._init_state = None
+        self.failure_distance = FAILURE_DISTANCE
+
+    # ------------------------------------------------------------------ setup
+    def _prepare_reference(self) -> None:
+        ref, idx, m = self.reference, self.index, self.model
+        self.horizon = self.family.horizon(ref)
+        n_frames = self.horizon + 1
+        frames = np.minimum(np.arange(n_frames), ref.T - 1)
+        self._frames = frames
+        self._pregrasp = frames <= ref.pregrasp_step
+        self._pregrasp[0] = True
+        self.ref_object_pos = ref.object_pos[frames].copy()  # (N, K, 3)
+        self.ref_object_quat = ref.object_quat[frames].copy()
+        self.goal = self.family.goal(ref)
+        qref = ref.robot_qpos.get(self.hand.name)
+        kref = ref.robot_keypoints.get(self.hand.name)
+        if qref is None or kref is None:
+            from dexbench.errors import ReferenceFormatError
+
+            raise ReferenceFormatError(
+                f"{self.task_id}: reference has no robot_qpos/keypoints for hand "
+                f"{self.hand.name!r}: retarget it first"
+            )
+        self.ref_keypoints = kref[frames].copy()
+        lo = m.actuator_ctrlrange[idx.actuators, 0]
+        hi = m.actuator_ctrlrange[idx.actuators, 1]
+        self._ctrl_lo, self._ctrl_hi = lo, hi
+        self._ctrl_mid, self._ctrl_half = (hi + lo) / 2.0, (hi - lo) / 2.0
+        # Reference joint targets for each frame, with velocity feed-forward through the joint
+        # damping: u = q_ref + damping / kp · q̇_ref (shared/README, measured).
+        q = qref[frames]
+        qdot = np.gradient(q, axis=0) / self.control_dt if len(q) > 1 else np.zeros_like(q)
+        qdot[frames == frames[-1]] = 0.0
+        kp = m.actuator_gainprm[idx.actuators, 0]
+        damping = m.dof_damping[idx.robot_dof]
+        self.ref_targets = np.clip(q + (damping / kp) * qdot, lo, hi)  # (N, nu)
+        #: Normalised actions that command the reference targets (absolute mode): replay.
+        self.reference_actions = ((self.ref_targets - self._ctrl_mid) / self._ctrl_half).astype(
+            np.float32
+        )
+        self._start_qpos = np.clip(q[0], m.jnt_range[m.actuator_trnid[idx.actuators, 0], 0],
+                                   m.jnt_range[m.actuator_trnid[idx.actuators, 0], 1])
+
+    def _define_spaces(self) -> None:
+        nu = len(self.index.actuators)
+        nq = len(self.index.robot_qpos)
+        K, M = len(self.task.objects), len(self.hand.keypoints)
+        fields = [
+            ("robot_qpos", nq), ("robot_qvel", nq), ("object_pos", 3 * K), ("object_quat", 4 * K),
+            ("object_vel", 6 * K), ("keypoints", 3 * M), ("keypoints_to_object", 3 * M),
+            ("object_to_goal", 3 * K), ("object_to_next_ref", 3 * K),
+            ("keypoints_to_next_ref", 3 * M), ("phase", 2),
+        ]
+        self.obs_layout: dict[str, slice] = {}
+        start = 0
+        for name, size in fields:
+            self.obs_layout[name] = slice(start, start + size)
+            start += size
+        self._obs = np.zeros(start, dtype=np.float64)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (start,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (nu,), np.float32)
+
+    # ------------------------------------------------------------------ physics helpers
+    def _set_object_pose(self, k: int, pos: np.ndarray, quat: np.ndarray) -> None:
+        a = self.index.object_qpos[k]
+        self.data.qpos[a : a + 3] = pos
+        self.data.qpos[a + 3 : a + 7] = quat
+
+    def _lift_out_of_table(self) -> None:
+        """Raise objects that start sunk into the table (some references do, shared/README)."""
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)
+        for k, body in enumerate(self.index.object_body):
+            lowest = np.inf
+            for g in range(m.body_geomadr[body], m.body_geomadr[body] + m.body_geomnum[body]):
+                if m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0:
+                    continue
+                mesh = m.geom_dataid[g]
+                verts = m.mesh_vert[m.mesh_vertadr[mesh] : m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]]
+                z = d.geom_xpos[g, 2] + verts @ d.geom_xmat[g].reshape(3, 3)[2]
+                lowest = min(lowest, float(z.min()))
+            if lowest < 0.0:
+                self.data.qpos[self.index.object_qpos[k] + 2] -= lowest
+
+    def _initial_state(self, rng: np.random.Generator | None) -> np.ndarray:
+        m, d, idx = self.model, self.data, self.index
+        mujoco.mj_resetData(m, d)
+        d.qpos[idx.robot_qpos] = self._start_qpos
+        d.ctrl[idx.actuators] = self._start_qpos  # hold the start pose while the object settles
+        ref_pos, ref_quat = self.ref_object_pos.copy(), self.ref_object_quat.copy()
+        ref_kp, goal = self.ref_keypoints.copy(), self.goal.copy()
+        if rng is not None:
+            yaw = rng.uniform(-AUGMENT_YAW, AUGMENT_YAW)
+            shift = np.array([*rng.uniform(-AUGMENT_SHIFT, AUGMENT_SHIFT, 2), 0.0])
+            c, s = math.cos(yaw), math.sin(yaw)
+            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            qyaw = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+            pivot = ref_pos[0, 0].copy()
+            pivot[2] = 0.0
+            ref_pos = (ref_pos - pivot) @ rot.T + pivot + shift
+            goal = (goal - pivot) @ rot.T + pivot + shift
+            for f in range(ref_quat.shape[0]):
+                for k in range(ref_quat.shape[1]):
+                    ref_quat[f, k] = _quat_mul(qyaw, ref_quat[f, k])
+        self._ep_ref_pos, self._ep_ref_quat = ref_pos, ref_quat
+        self._ep_ref_kp, self._ep_goal = ref_kp, goal
+        for k in range(len(self.task.objects)):
+            self._set_object_pose(k, ref_pos[0, k], ref_quat[0, k])
+        self._lift_out_of_table()
+        mujoco.mj_step(m, d, nstep=SETTLE_STEPS)
+        d.time = 0.0
+        state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
+        mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        return state
+
+    # ------------------------------------------------------------------ observation & context
+    def _read(self) -> None:
+        d, idx = self.data, self.index
+        self._kp = d.site_xpos[idx.keypoint_site]
+        self._opos = np.stack([d.qpos[a : a + 3] for a in idx.object_qpos])
+        self._oquat = np.stack([d.qpos[a + 3 : a + 7] for a in idx.object_qpos])
+        self._fc = self._finger_contact()
+
+    def _finger_contact(self) -> np.ndarray:
+        """(6,) bool: which link groups touch the first object (one pass over contacts)."""
+        out = np.zeros(6, dtype=bool)
+        n = self.data.ncon
+        if n:
+            geom = self.data.contact.geom[:n]
+            link, obj = self.index.geom_link, self.index.geom_object
+            l1, l2 = link[geom[:, 0]], link[geom[:, 1]]
+            o1, o2 = obj[geom[:, 0]], obj[geom[:, 1]]
+            hit = np.concatenate([l1[o2 == 0], l2[o1 == 0]])
+            out[hit[hit >= 0]] = True
+        return out
+
+    def _table_contact(self) -> bool:
+        n = self.data.ncon
+        if not n:
+            return False
+        geom = self.data.contact.geom[:n]
+        obj = self.index.geom_object
+        t = self.index.table_geom
+        return bool(np.any(((geom[:, 0] == t) & (obj[geom[:, 1]] == 0))
+                           | ((geom[:, 1] == t) & (obj[geom[:, 0]] == 0))))
+
+    def _context(self, k: int) -> StepContext:
+        f = min(k, self.horizon)
+        return StepContext(
+            step=k, frame=int(self._frames[f]), pregrasp=bool(self._pregrasp[f]),
+            object_pos=self._opos[0], object_quat=self._oquat[0],
+            ref_object_pos=self._ep_ref_pos[f, 0], ref_object_quat=self._ep_ref_quat[f, 0],
+            keypoints=self._kp, ref_keypoints=self._ep_ref_kp[f], finger_contact=self._fc,
+            object_lift=float(self._opos[0, 2] - self._start_opos[0, 2]),
+            ref_object_lift=float(self._ep_ref_pos[f, 0, 2] - self._ep_ref_pos[0, 0, 2]),
+            object_table_contact=self._table_contact(),
+        )
+
+    def _observation(self, k: int) -> np.ndarray:
+        d, idx, L, o = self.data, self.index, self.obs_layout, self._obs
+        nxt = min(k + 1, self.horizon)
+        o[L["robot_qpos"]] = d.qpos[idx.robot_qpos]
+        o[L["robot_qvel"]] = d.qvel[idx.robot_dof]
+        o[L["object_pos"]] = self._opos.ravel()
+        o[L["object_quat"]] = self._oquat.ravel()
+        o[L["object_vel"]] = np.concatenate([d.qvel[a : a + 6] for a in idx.object_dof])
+        o[L["keypoints"]] = self._kp.ravel()
+        o[L["keypoints_to_object"]] = (self._opos[0] - self._kp).ravel()
+        o[L["object_to_goal"]] = (self._ep_goal - self._opos).ravel()
+        o[L["object_to_next_ref"]] = (self._ep_ref_pos[nxt] - self._opos).ravel()
+        o[L["keypoints_to_next_ref"]] = (self._ep_ref_kp[nxt] - self._kp).ravel()
+        o[L["phase"]] = (float(self._pregrasp[min(k, self.horizon)]), k / self.horizon)
+        return o.astype(np.float32)
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        augment = self.augment if options is None else options.get("augment", self.augment)
+        if augment:
+            self._state0 = self._initial_state(self.np_random)
+        else:
+            if self._init_state is None:
+                self._init_state = self._initial_state(None)
+                self._init_refs = (self._ep_ref_pos, self._ep_ref_quat, self._ep_ref_kp,
+                                   self._ep_goal)
+            self._state0 = self._init_state
+            self._ep_ref_pos, self._ep_ref_quat, self._ep_ref_kp, self._ep_goal = self._init_refs
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        mujoco.mj_setState(m, d, self._state0, mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_forward(m, d)
+        self.data.mocap_pos[self.index.goal_mocap] = self._ep_goal[0]
+        self._k = 0
+        self._done = False
+        self._read()
+        self._start_opos = self._opos.copy()
+        ctx = self._context(0)
+        self.reward_fn.reset(ctx)
+        self._begin_record()
+        self._record(0)
+        obs = self._observation(0)
+        return obs, self._info(ctx, {})
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError(f"{self.task_id}: step() after the episode ended; call reset()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self.action_space.shape:
+            raise ActionError(
+                f"{self.task_id}: action has shape {a.shape}, expected {self.action_space.shape}: "
+                "pass one value per actuator (env.action_space.sample() shows the form)"
+            )
+        if not np.isfinite(a).all():
+            raise ActionError(
+                f"{self.task_id}: action contains NaN or inf at indices "
+                f"{np.flatnonzero(~np.isfinite(a)).tolist()}: send finite values in [-1, 1]"
+            )
+        a = np.clip(a, -1.0, 1.0)
+        k = self._k
+        if self.action_mode == "absolute":
+            ctrl = self._ctrl_mid + a * self._ctrl_half
+        else:
+            base = self.ref_targets[min(k + 1, self.horizon)]
+            ctrl = np.clip(base + RESIDUAL_SCALE * a * self._ctrl_half, self._ctrl_lo,
+                           self._ctrl_hi)
+        d = self.data
+        d.ctrl[self.index.actuators] = ctrl
+        nwarn = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+        mujoco.mj_step(self.model, d, nstep=self.n_substeps)
+        k += 1
+        self._k = k
+        physics_error = None
+        if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number != nwarn or not np.isfinite(
+            d.qpos
+        ).all():
+            physics_error = (
+                f"physics became unstable at step {k} (non-finite or bad accelerations); the "
+                "episode ended — check the action magnitudes or the model"
+            )
+            mujoco.mj_setState(self.model, d, self._state0, mujoco.mjtState.mjSTATE_INTEGRATION)
+            mujoco.mj_forward(self.model, d)
+        self._read()
+        ctx = self._context(k)
+        reward, terms = self.reward_fn(ctx)
+        self._record(k)
+        off_track = (not ctx.pregrasp) and float(
+            np.linalg.norm(ctx.object_pos - ctx.ref_object_pos)
+        ) > self.failure_distance
+        terminated = off_track or physics_error is not None
+        truncated = (not terminated) and k >= self.horizon
+        extra: dict = {"reward_terms": terms}
+        if physics_error is not None:
+            extra["physics_error"] = physics_error
+            reward = 0.0
+        if terminated or truncated:
+            self._done = True
+            extra["episode_metrics"] = self.episode_metrics()
+            extra["terminated_reason"] = (
+                "physics_error" if physics_error else "off_track" if off_track else "horizon"
+            )
+        return self._observation(k), float(reward), terminated, truncated, self._info(ctx, extra)
+
+    def _info(self, ctx: StepContext, extra: dict) -> dict:
+        info = {
+            "object_pos": ctx.object_pos.copy(),
+            "goal_pos": self._ep_goal[0].copy(),
+            "fingertip_pos": ctx.keypoints[1:].copy(),
+            "palm_pos": ctx.keypoints[0].copy(),
+            "ref_object_pos": ctx.ref_object_pos.copy(),
+            "ref_fingertip_pos": ctx.ref_keypoints[1:].copy(),
+            "phase": "pregrasp" if ctx.pregrasp else "manipulation",
+            "step": ctx.step,
+            "finger_contact": ctx.finger_contact.copy(),
+        }
+        info.update(extra)
+        return info
+
+    # ------------------------------------------------------------------ episode record
+    def _begin_record(self) -> None:
+        n, K, M = self.horizon + 1, len(self.task.objects), len(self.hand.keypoints)
+        self._rec_opos = np.zeros((n, K, 3))
+        self._rec_oquat = np.zeros((n, K, 4))
+        self._rec_kp = np.zeros((n, M, 3))
+        self._rec_fc = np.zeros((n, 6), dtype=bool)
+
+    def _record(self, k: int) -> None:
+        self._rec_opos[k] = self._opos
+        self._rec_oquat[k] = self._oquat
+        self._rec_kp[k] = self._kp
+        self._rec_fc[k] = self._fc
+
+    def episode_record(self) -> EpisodeRecord:
+        """The record of the current episode up to the last step."""
+        n = self._k + 1
+        return EpisodeRecord(
+            object_pos=self._rec_opos[:n], object_quat=self._rec_oquat[:n],
+            ref_object_pos=self._ep_ref_pos[:n], ref_object_quat=self._ep_ref_quat[:n],
+            keypoints=self._rec_kp[:n], ref_keypoints=self._ep_ref_kp[:n],
+            finger_contact=self._rec_fc[:n], pregrasp=self._pregrasp[:n], goal=self._ep_goal,
+            start_object_pos=self._start_opos,
+        )
+
+    def episode_metrics(self) -> dict[str, float]:
+        """The family's metrics of the current episode."""
+        return self.family.metrics(self.episode_record())
+
+    # ------------------------------------------------------------------ rendering
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, 480, 640)
+        self._renderer.update_scene(self.data, camera=self.camera)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,56 @@
+"""A task family: goal, horizon, success metrics and default reward, as data + small functions.
+
+The environment core (`dexbench.tasks.env.DexEnv`) is shared; a family only says what is asked.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from dexbench.references.reference import Reference
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """What an episode leaves for its metrics. N = frames recorded (reset frame included).
+
+    Positions are world-frame metres; ``finger_contact`` rows are (palm, thumb, index, middle,
+    ring, little) contact with the first object.
+    """
+
+    object_pos: np.ndarray  # (N, K, 3)
+    object_quat: np.ndarray  # (N, K, 4)
+    ref_object_pos: np.ndarray  # (N, K, 3)
+    ref_object_quat: np.ndarray  # (N, K, 4)
+    keypoints: np.ndarray  # (N, M, 3) palm + fingertips
+    ref_keypoints: np.ndarray  # (N, M, 3)
+    finger_contact: np.ndarray  # (N, 6) bool
+    pregrasp: np.ndarray  # (N,) bool
+    goal: np.ndarray  # (K, 3)
+    start_object_pos: np.ndarray  # (K, 3)
+
+
+@dataclass(frozen=True)
+class Family:
+    """What a family asks. ``metrics(record)`` returns ``episode_metrics``; ``success_key`` names
+    the metric that counts as success; ``min_manipulation_steps`` pads short references."""
+
+    name: str
+    goal_text: str
+    success_text: str
+    default_reward: str
+    metrics: Callable[[EpisodeRecord], dict[str, float]]
+    success_key: str
+    min_manipulation_steps: int = 0
+
+    def horizon(self, ref: Reference) -> int:
+        """Control steps per episode: the reference length, padded (by holding the last frame) so
+        that at least ``min_manipulation_steps`` follow the pre-grasp phase."""
+        return max(ref.T - 1, ref.pregrasp_step + self.min_manipulation_steps)
+
+    def goal(self, ref: Reference) -> np.ndarray:
+        """(K, 3) goal positions (m): the final reference object positions."""
+        return ref.object_pos[-1].copy()
