@@ -39,9 +39,7 @@ class ObjectInfo:
         return (hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])
 
 
-def _o(
-    ycb: str, short: str, idx: int, ext: tuple[float, ...], mass: float, b: Bounds
-) -> ObjectInfo:
+def _o(ycb: str, short: str, idx: int, ext: tuple[float, ...], mass: float, b: Bounds) -> ObjectInfo:
     return ObjectInfo(ycb, short, f"ycb/{ycb}", ext, mass, b, idx)
 
 

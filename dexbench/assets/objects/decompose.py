@@ -37,13 +37,9 @@ def coacd_pieces(mesh: trimesh.Trimesh, **overrides: object) -> list[trimesh.Tri
     coacd.set_log_level("error")
     settings = {**COACD_SETTINGS, **overrides}
     try:
-        parts = coacd.run_coacd(
-            coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)), **settings
-        )
+        parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)), **settings)
     except Exception as exc:  # coacd raises plain RuntimeErrors
-        raise AssetError(
-            f"coacd failed on a {len(mesh.faces)}-face mesh ({exc}): clean the mesh"
-        ) from exc
+        raise AssetError(f"coacd failed on a {len(mesh.faces)}-face mesh ({exc}): clean the mesh") from exc
     pieces = [trimesh.convex.convex_hull(np.asarray(v)) for v, _ in parts if len(v) >= 4]
     if not pieces:
         raise AssetError("coacd returned no convex pieces: check that the mesh has volume")

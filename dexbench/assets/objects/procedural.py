@@ -70,9 +70,7 @@ def _rounded_box(
     return Part(_hull(np.array(pts)), "hull")
 
 
-def _cylinder(
-    r: float, p0: Sequence[float], p1: Sequence[float], sections: int = _SECTIONS
-) -> Part:
+def _cylinder(r: float, p0: Sequence[float], p1: Sequence[float], sections: int = _SECTIONS) -> Part:
     seg = np.array([p0, p1], dtype=float)
     return Part(trimesh.creation.cylinder(radius=r, segment=seg, sections=sections), "hull")
 
@@ -211,9 +209,7 @@ def _mustard() -> tuple[Part, ...]:
 
 def _banana() -> tuple[Part, ...]:
     t = np.linspace(0, 1, 24)
-    p0, p1, p2, p3 = (
-        np.array(p) for p in ((-0.015, -0.095), (-0.022, 0.03), (0.0, 0.07), (0.06, 0.066))
-    )
+    p0, p1, p2, p3 = (np.array(p) for p in ((-0.015, -0.095), (-0.022, 0.03), (0.0, 0.07), (0.06, 0.066)))
     xy = (
         ((1 - t) ** 3)[:, None] * p0
         + (3 * (1 - t) ** 2 * t)[:, None] * p1
@@ -303,22 +299,12 @@ def _drill() -> tuple[Part, ...]:
 
 def _scissors() -> tuple[Part, ...]:
     blade_a = Part(
-        _hull(
-            [
-                (x, y, z)
-                for x, y in ((0.012, 0.0), (0.036, 0.0), (0.040, 0.130))
-                for z in (-0.002, 0.002)
-            ]
-        ),
+        _hull([(x, y, z) for x, y in ((0.012, 0.0), (0.036, 0.0), (0.040, 0.130)) for z in (-0.002, 0.002)]),
         "hull",
     )
     blade_b = Part(
         _hull(
-            [
-                (x, y, z)
-                for x, y in ((0.018, -0.005), (0.040, 0.0), (0.036, 0.120))
-                for z in (0.001, 0.005)
-            ]
+            [(x, y, z) for x, y in ((0.018, -0.005), (0.040, 0.0), (0.036, 0.120)) for z in (0.001, 0.005)]
         ),
         "hull",
     )
@@ -398,18 +384,14 @@ def _fit(parts: tuple[Part, ...], bounds: tuple) -> tuple[Part, ...]:
     t_lo, t_hi = np.asarray(bounds[0], float), np.asarray(bounds[1], float)
     scale = (t_hi - t_lo) / (hi - lo)
     if np.any(np.abs(scale - 1) > 0.35):
-        raise AssetError(
-            f"procedural design is far from its bounds (scale {scale}): fix the design"
-        )
+        raise AssetError(f"procedural design is far from its bounds (scale {scale}): fix the design")
     tf = np.diag([*scale, 1.0])
     tf[:3, 3] = t_lo - lo * scale
 
     def move(m: trimesh.Trimesh) -> trimesh.Trimesh:
         return m.copy().apply_transform(tf)
 
-    return tuple(
-        Part(move(p.mesh), p.decomposition, tuple(move(q) for q in p.pieces)) for p in parts
-    )
+    return tuple(Part(move(p.mesh), p.decomposition, tuple(move(q) for q in p.pieces)) for p in parts)
 
 
 def object_parts(info: ObjectInfo) -> tuple[Part, ...]:
