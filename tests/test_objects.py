@@ -27,7 +27,7 @@ from dexbench.assets.objects import (
     mesh_import,
     object_parts,
 )
-from dexbench.errors import AssetError
+from dexbench.errors import AssetError, DataRootError
 from dexbench.paths import data_root
 
 SHORTS = [o.short for o in OBJECTS]
@@ -192,6 +192,15 @@ def test_fresh_process_load_is_cheap(procedural_assets: dict[str, ObjectAsset]) 
     assert out.stdout.strip() == procedural_assets["mug"].cache_key
 
 
+def test_concurrent_builders_share_one_entry(tmp_path: Path) -> None:
+    env = {**os.environ, "DEXBENCH_CACHE": str(tmp_path)}
+    code = "from dexbench.assets.objects import load_object; load_object('mug', data_root=None)"
+    procs = [subprocess.Popen([sys.executable, "-c", code], env=env) for _ in range(2)]
+    assert [p.wait(timeout=60) for p in procs] == [0, 0]
+    entries = list((tmp_path / "objects").iterdir())
+    assert len(entries) == 1 and (entries[0] / "manifest.json").is_file()
+
+
 # --- real-mesh importer on a mesh the test makes ------------------------------------------------
 
 
@@ -246,7 +255,10 @@ def test_import_errors_name_the_file(tmp_path: Path) -> None:
 
 
 def _ycb_root() -> Path:
-    root = data_root()
+    try:
+        root = data_root()
+    except DataRootError as exc:
+        pytest.skip(f"no shared data ({exc})")
     if root is None or not (root / "ycb").is_dir():
         pytest.skip("no shared data: set DEXBENCH_DATA to a folder with ycb/ to run this")
     return root

@@ -247,11 +247,11 @@ def _bleach() -> tuple[Part, ...]:
     shoulder_pts = np.vstack(
         [
             body.mesh.vertices[body.mesh.vertices[:, 2] > 0.08],
-            [(x * sx / 2 - 0.006, y * sy / 2, 0.118) for x in (-1, 1) for y in (-1, 1)],
+            [(x * sx / 2 + 0.006, y * sy / 2, 0.118) for x in (-1, 1) for y in (-1, 1)],
         ]
     )
     shoulder = Part(_hull(shoulder_pts), "hull")
-    cap = _cylinder(0.017, (-0.005, 0, 0.115), (-0.005, 0, 0.145))
+    cap = _cylinder(0.017, (0.006, 0, 0.115), (0.006, 0, 0.145))
     return body, shoulder, cap
 
 
