@@ -1,0 +1,7 @@
+"""``python -m dexbench``: the ``dexbench`` command."""
+
+import sys
+
+from dexbench.cli import main
+
+sys.exit(main())

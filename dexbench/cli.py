@@ -1,0 +1,190 @@
+"""The ``dexbench`` command: ``list``, ``info`` and ``evaluate``.
+
+Imports are lazy so that ``dexbench list`` does not load MuJoCo.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+SUITES = ("default",)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="dexbench", description="DexBench: dexterous-hand benchmark")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{list,info,evaluate}")
+
+    ls = sub.add_parser("list", help="print task ids, one per line")
+    ls.add_argument("--family", help="e.g. Relocate")
+    ls.add_argument("--object", help="object short name, e.g. mustard")
+    ls.add_argument("--source", help="builtin or dexycb")
+    ls.add_argument("--hand", help="e.g. adroit")
+    ls.add_argument("--count", action="store_true", help="print only the number of ids")
+
+    info = sub.add_parser("info", help="print a task card (builds the env)")
+    info.add_argument("task_id", metavar="ID")
+
+    ev = sub.add_parser("evaluate", help="run a policy on tasks and write a JSON report")
+    which = ev.add_mutually_exclusive_group(required=True)
+    which.add_argument("--task", action="append", metavar="ID", help="task id (repeatable)")
+    which.add_argument("--suite", choices=SUITES,
+                       help="default: every built-in Relocate task")
+    ev.add_argument("--policy", required=True, metavar="SPEC",
+                    help="zero, random, replay, package.module:attr or path/to/file.py:attr")
+    ev.add_argument("--episodes", type=_positive_int, default=1, metavar="N",
+                    help="episodes per task (default 1)")
+    ev.add_argument("--seed", type=int, default=0, metavar="S",
+                    help="episode i uses seed S + i (default 0)")
+    ev.add_argument("--json", metavar="OUT", help="write the full report here")
+    ev.add_argument("--reward", metavar="R", help="reward spec (default: the family's)")
+    ev.add_argument("--action-mode", choices=("absolute", "residual"), default=None,
+                    help="absolute (default) or residual")
+    ev.add_argument("--quiet", action="store_true", help="no per-episode progress lines")
+    return p
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} < 1: run at least one episode")
+    return value
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    from dexbench.registry import list_tasks
+
+    tasks = list_tasks(args.family, args.object, args.source, args.hand)
+    if args.count:
+        print(len(tasks))
+    else:
+        for entry in tasks:
+            print(entry.id)
+    return 0
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from dexbench.registry import iter_tasks
+    from dexbench.task_id import parse_task_id
+    from dexbench.tasks.factory import make_env
+
+    tid = parse_task_id(args.task_id)
+    source = next((e.source for e in iter_tasks() if e.task == tid), "unregistered")
+    env = make_env(str(tid))
+    try:
+        rows = [
+            ("id", str(tid)),
+            ("family", tid.family),
+            ("goal", env.family.goal_text),
+            ("object", tid.object),
+            ("reference", tid.reference),
+            ("source", source),
+            ("hand", tid.hand),
+            ("horizon", f"{env.horizon} steps ({env.horizon * env.control_dt:.2f} s at "
+                        f"{round(1 / env.control_dt)} Hz)"),
+            ("pre-grasp steps", str(env.reference.pregrasp_step)),
+            ("action size", f"{env.action_space.shape[0]} (normalised to [-1, 1])"),
+            ("observation size", str(env.observation_space.shape[0])),
+            ("success", env.family.success_text),
+            ("default reward", env.family.default_reward),
+        ]
+    finally:
+        env.close()
+    width = max(len(k) for k, _ in rows)
+    for key, value in rows:
+        print(f"{key:<{width}}  {value}")
+    return 0
+
+
+def _fmt(value: Any, digits: int = 2) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return f"{value:.{digits}f}"
+
+
+def _progress(rec: dict[str, Any]) -> None:
+    m = rec["metrics"]
+    line = (f"{rec['task_id']}  seed={rec['seed']}  SR10={_fmt(m.get('SR10'), 0)}  "
+            f"final_dist={_fmt(m.get('final_distance_cm'), 1)} cm  steps={rec['steps']}  "
+            f"({rec['terminated_reason']})")
+    if rec["error"] is not None:
+        line += f"  FAILED: {rec['error']}"
+    print(line, flush=True)
+
+
+def _summary_table(summary: dict[str, Any]) -> str:
+    from dexbench.evaluation import SUMMARY_KEYS as cols
+
+    rows = [(tid.split("/", 1)[-1], block) for tid, block in summary["tasks"].items()]
+    rows.append(("overall", summary["overall"]))
+    name_w = max(len(r[0]) for r in rows)
+    width = {c: max(len(c), 6) for c in cols}
+    head = f"{'task':<{name_w}}  " + "  ".join(f"{c:>{width[c]}}" for c in cols) \
+        + "  episodes  failed"
+    lines = [head, "-" * len(head)]
+    for name, block in rows:
+        if name == "overall" and len(rows) > 1:
+            lines.append("-" * len(head))
+        cells = "  ".join(f"{_fmt(block[c]):>{width[c]}}" for c in cols)
+        lines.append(f"{name:<{name_w}}  {cells}  {block['n_episodes']:>8}  {block['n_failed']:>6}")
+    return "\n".join(lines)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from dexbench.evaluation import evaluate, write_json
+
+    if args.suite == "default":
+        from dexbench.registry import list_tasks
+
+        task_ids = [e.id for e in list_tasks(family="Relocate", source="builtin")]
+    else:
+        task_ids = args.task
+    env_kwargs: dict[str, Any] = {}
+    if args.reward:
+        env_kwargs["reward"] = args.reward
+    if args.action_mode:
+        env_kwargs["action_mode"] = args.action_mode
+    result = evaluate(task_ids, args.policy, args.episodes, args.seed, env_kwargs,
+                      progress=None if args.quiet else _progress)
+    print()
+    print(_summary_table(result["summary"]))
+    if args.json:
+        path = write_json(result, args.json)
+        print(f"\nwrote {path}")
+    return 0
+
+
+COMMANDS = {"list": _cmd_list, "info": _cmd_info, "evaluate": _cmd_evaluate}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``dexbench`` console script; returns the exit code."""
+    args = _parser().parse_args(argv)
+    from dexbench.errors import DexBenchError
+
+    try:
+        return COMMANDS[args.command](args)
+    except DexBenchError as exc:
+        print(f"dexbench: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # e.g. `dexbench list | head`
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except (OSError, ValueError, ImportError) as exc:
+        print(f"dexbench: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("dexbench: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
