@@ -71,8 +71,10 @@ ADROIT = HandSpec(
     side="right",
     model=_model,
     joints=tuple(JOINTS),
-    kp={j: (SLIDE_KP if j in ARM_SLIDES else HINGE_KP if j in ARM_HINGES else FINGER_KP)
-        for j in JOINTS},
+    kp={
+        j: (SLIDE_KP if j in ARM_SLIDES else HINGE_KP if j in ARM_HINGES else FINGER_KP)
+        for j in JOINTS
+    },
     joint_ranges=ARM_RANGES,
     force_limits={j: FINGER_FORCE_LIMIT for j in JOINTS[6:]},
     keypoints=(
@@ -83,8 +85,16 @@ ADROIT = HandSpec(
         Keypoint("rfdistal", (0.0, 0.0, _TIP_Z)),
         Keypoint("lfdistal", (0.0, 0.0, _TIP_Z)),
     ),
-    geom_groups={"C_palm": 0, "C_wrist": 0, "C_lfmetacarpal": 0, "C_th": 1, "C_ff": 2,
-                 "C_mf": 3, "C_rf": 4, "C_lf": 5},
+    geom_groups={
+        "C_palm": 0,
+        "C_wrist": 0,
+        "C_lfmetacarpal": 0,
+        "C_th": 1,
+        "C_ff": 2,
+        "C_mf": 3,
+        "C_rf": 4,
+        "C_lf": 5,
+    },
     home_qpos=tuple(0.0 for _ in JOINTS),
     root_body="forearm",
     version=1,

@@ -65,7 +65,7 @@ def build_procedural(info: ObjectInfo) -> ObjectAsset:
 def _load(ycb_name: str, real_dir: str | None, cache: str) -> ObjectAsset:
     info = lookup(ycb_name)
     if real_dir is not None:
-        return import_ycb_mesh(Path(real_dir), info)
+        return import_ycb_mesh(Path(real_dir), info, density=None)  # published mass
     return build_procedural(info)
 
 

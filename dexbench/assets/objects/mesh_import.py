@@ -104,12 +104,13 @@ def _source_stamp(files: list[Path]) -> list[tuple[str, int, int]]:
 def import_ycb_mesh(
     src_dir: Path,
     info: ObjectInfo,
-    density: float = DEFAULT_DENSITY,
+    density: float | None = DEFAULT_DENSITY,
     collision: str = "auto",
 ) -> ObjectAsset:
     """Import ``src_dir/textured.obj`` as an asset (cached).
 
-    ``density`` in kg/m³. ``collision``: ``"auto"`` (``contact*.stl`` when present, else coacd),
+    ``density`` in kg/m³; ``None`` means "the catalogue's published mass" (what `load_object`
+    uses: at 1250 kg/m³ the scanned cracker box would weigh 2.7 kg and the pitcher 3.2 kg). ``collision``: ``"auto"`` (``contact*.stl`` when present, else coacd),
     ``"contact"`` (require the pieces) or ``"coacd"`` (decompose the decimated mesh).
     """
     if collision not in COLLISION_MODES:
@@ -129,7 +130,7 @@ def import_ycb_mesh(
         "object": info.ycb_name,
         "path": str(src_dir),
         "files": _source_stamp(used),
-        "density": float(density),
+        "density": None if density is None else float(density),
         "collision": mode,
         "visual_faces": VISUAL_FACES,
         "coacd": COACD_SETTINGS if mode == "coacd" else None,
@@ -155,11 +156,11 @@ def import_ycb_mesh(
             source="ycb",
             visual=visual,
             pieces=pieces,
-            mass=density * volume,
+            mass=info.mass_kg if density is None else density * volume,
             extra={
                 "object": info.id,
                 "volume": volume,
-                "density": float(density),
+                "density": None if density is None else float(density),
                 "build_seconds": time.perf_counter() - t0,
             },
         )
