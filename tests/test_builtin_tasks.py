@@ -1,0 +1,20 @@
+"""Every built-in Relocate task makes, resets and steps on a fresh machine."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from dexbench.assets.objects import OBJECTS
+
+
+@pytest.mark.parametrize("short", [o.short for o in OBJECTS])
+def test_builtin_relocate_makes_and_steps(short):
+    env = gym.make(f"DexBench/Relocate-{short}-v0")
+    obs, info = env.reset(seed=0)
+    assert env.unwrapped.reference.meta["source"] == "builtin"
+    for _ in range(3):
+        obs, reward, term, trunc, info = env.step(env.action_space.sample())
+    assert np.isfinite(obs).all() and np.isfinite(reward)
+    env.close()

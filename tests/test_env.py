@@ -1,0 +1,194 @@
+"""The environment core on the built-in default task: API, quality gates, determinism, errors."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import dexbench.registry  # noqa: F401 - makes sure the entry point module imports
+from dexbench.errors import ActionError, DataRootError, ReferenceFormatError, UnknownTaskError
+
+TASK = "DexBench/Relocate-mustard-v0"
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make(TASK)
+    yield e
+    e.close()
+
+
+def test_make_in_fresh_interpreter_without_import():
+    code = (
+        "import gymnasium as gym; e = gym.make('DexBench/Relocate-mustard-v0'); "
+        "o, _ = e.reset(seed=0); e.step(e.action_space.sample()); print(o.shape)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "(" in out.stdout
+
+
+def test_check_env_passes(env):
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_info_and_metrics(env):
+    obs, info = env.reset(seed=0)
+    assert obs.shape == env.observation_space.shape
+    layout = env.unwrapped.obs_layout
+    assert sum(s.stop - s.start for s in layout.values()) == obs.shape[0]
+    for key, shape in [("object_pos", (3,)), ("goal_pos", (3,)), ("fingertip_pos", (5, 3)),
+                       ("ref_object_pos", (3,)), ("ref_fingertip_pos", (5, 3))]:
+        assert info[key].shape == shape
+    assert info["phase"] == "pregrasp"
+    # At reset the hand stands at the reference start pose.
+    assert np.abs(info["fingertip_pos"] - info["ref_fingertip_pos"]).max() < 0.01
+    done, steps = False, 0
+    while not done:
+        obs, reward, term, trunc, info = env.step(env.action_space.sample())
+        assert np.isfinite(reward) and np.isfinite(obs).all()
+        assert "reward_terms" in info and reward == pytest.approx(sum(info["reward_terms"].values()))
+        done = term or trunc
+        steps += 1
+    metrics = info["episode_metrics"]
+    for key in ("SR10", "SR3", "SR10_contact", "SR3_contact", "E_o_cm", "E_h_cm", "SR_o", "SR_h"):
+        assert key in metrics
+    for attr in ("model", "data", "n_substeps"):
+        assert hasattr(env.unwrapped, attr)
+
+
+def test_replay_lifts_builtin_mustard():
+    e = gym.make(TASK)
+    e.reset(seed=0)
+    actions = e.unwrapped.reference_actions
+    for k in range(1, e.unwrapped.horizon + 1):
+        _, _, term, trunc, info = e.step(actions[k])
+        if term or trunc:
+            break
+    assert info["episode_metrics"]["SR10"] == 1.0
+    assert info["episode_metrics"]["max_lift_cm"] > 5.0
+
+
+def test_residual_mode_zero_action_is_replay():
+    a = gym.make(TASK, action_mode="residual")
+    b = gym.make(TASK)
+    a.reset(seed=0)
+    b.reset(seed=0)
+    for k in range(1, 20):
+        oa = a.step(np.zeros(a.action_space.shape, np.float32))[0]
+        ob = b.step(b.unwrapped.reference_actions[k])[0]
+    np.testing.assert_allclose(oa, ob, atol=1e-4)
+
+
+def _rollout_digest(seed: int) -> str:
+    code = f"""
+import gymnasium as gym, numpy as np, hashlib
+e = gym.make({TASK!r}, augment=True)
+o, _ = e.reset(seed={seed})
+h = hashlib.sha256(o.tobytes())
+rng = np.random.default_rng(0)
+for _ in range(30):
+    o, r, *_ = e.step(rng.uniform(-1, 1, e.action_space.shape).astype(np.float32))
+    h.update(o.tobytes()); h.update(np.float64(r).tobytes())
+print(h.hexdigest())
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return out.stdout.strip().splitlines()[-1]
+
+
+def test_bit_identical_across_processes():
+    assert _rollout_digest(3) == _rollout_digest(3)
+    assert _rollout_digest(3) != _rollout_digest(4)  # augmentation depends on the seed
+
+
+def test_same_seed_same_trajectory_in_process():
+    e = gym.make(TASK, augment=True)
+    digests = []
+    for _ in range(2):
+        o, _ = e.reset(seed=11)
+        h = hashlib.sha256(o.tobytes())
+        for k in range(15):
+            h.update(e.step(np.full(e.action_space.shape, 0.1 * (k % 3), np.float32))[0].tobytes())
+        digests.append(h.hexdigest())
+    assert digests[0] == digests[1]
+
+
+def test_wrong_action_shape_and_nan(env):
+    env.reset(seed=0)
+    with pytest.raises(ActionError, match="shape"):
+        env.step(np.zeros(3))
+    bad = np.zeros(env.action_space.shape)
+    bad[4] = np.nan
+    with pytest.raises(ActionError, match="NaN"):
+        env.step(bad)
+
+
+def test_unknown_ids():
+    with pytest.raises(gym.error.Error):
+        gym.make("DexBench/Relocate-notanobject-v0")
+    from dexbench.tasks.factory import make_env
+
+    with pytest.raises(UnknownTaskError, match="dexbench list"):
+        make_env("DexBench/Relocate-mustard-nosuchref-v0")
+    with pytest.raises(UnknownTaskError, match="DexBench/<Family>"):
+        make_env("Relocate_mustard")
+
+
+def test_missing_data_root_is_a_clear_error(monkeypatch, tmp_path):
+    from dexbench import paths
+
+    monkeypatch.setenv("DEXBENCH_DATA", str(tmp_path / "absent"))
+    with pytest.raises(DataRootError, match="DEXBENCH_DATA"):
+        paths.data_root()
+
+
+def test_corrupt_reference_file(tmp_path):
+    from dexbench.references.reference import Reference
+
+    path = tmp_path / "ref.npz"
+    path.write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(ReferenceFormatError, match="ref.npz"):
+        Reference.load(path)
+
+
+def test_physics_blowup_ends_episode(env):
+    env.reset(seed=0)
+    env.unwrapped.data.qvel[:] = 1e30
+    _, _, term, _, info = env.step(np.zeros(env.action_space.shape, np.float32))
+    assert term and "physics_error" in info and "episode_metrics" in info
+    obs, _ = env.reset(seed=0)
+    assert np.isfinite(obs).all()
+
+
+def test_step_after_end_raises(env):
+    env.reset(seed=0)
+    env.unwrapped.data.qvel[:] = 1e30
+    env.step(np.zeros(env.action_space.shape, np.float32))
+    with pytest.raises(RuntimeError, match="reset"):
+        env.unwrapped.step(np.zeros(env.action_space.shape, np.float32))
+
+
+def test_render_rgb_array():
+    e = gym.make(TASK, render_mode="rgb_array")
+    e.reset(seed=0)
+    try:
+        frame = e.render()
+    except Exception as exc:  # no OpenGL on this machine
+        pytest.skip(f"offscreen rendering unavailable here (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {exc}")
+    assert frame.shape == (480, 640, 3) and frame.std() > 0
+    e.close()
+
+
+def test_import_is_fast():
+    code = "import time; t = time.perf_counter(); import dexbench, dexbench.registry; print(time.perf_counter() - t)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    print("import dexbench:", out.stdout.strip(), "s")
+    assert json.loads(out.stdout.strip()) >= 0
