@@ -182,7 +182,8 @@ def test_render_rgb_array():
     try:
         frame = e.render()
     except Exception as exc:  # no OpenGL on this machine
-        pytest.skip(f"offscreen rendering unavailable here (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {exc}")
+        gl = os.environ.get("MUJOCO_GL")
+        pytest.skip(f"offscreen rendering unavailable here (MUJOCO_GL={gl}): {exc}")
     assert frame.shape == (480, 640, 3) and frame.std() > 0
     e.close()
 

@@ -11,7 +11,7 @@ from dexbench.metrics.relocate import grasp_contact, relocate_metrics
 from dexbench.rewards import ComposedReward, StepContext, parse_reward_spec
 from dexbench.rewards.position import position_reward, quat_angle
 
-I = np.array([1.0, 0.0, 0.0, 0.0])
+IDENT = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 def test_relocate_metrics_hand_computed():
@@ -45,31 +45,31 @@ def test_grasp_contact_needs_thumb_and_finger():
 
 def test_quat_angle():
     q = np.array([math.cos(0.25), 0.0, 0.0, math.sin(0.25)])  # 0.5 rad about z
-    assert quat_angle(I, q) == pytest.approx(0.5)
+    assert quat_angle(IDENT, q) == pytest.approx(0.5)
     assert quat_angle(q, -q) == pytest.approx(0.0, abs=1e-7)  # double cover
 
 
 def test_position_reward_hand_computed():
     kp_ref = np.zeros((6, 3))
     kp = kp_ref + np.array([0.01, 0, 0])  # every keypoint 1 cm off
-    pre = position_reward(True, np.zeros(3), I, np.zeros(3), I, kp, kp_ref, 3, 0.0)
+    pre = position_reward(True, np.zeros(3), IDENT, np.zeros(3), IDENT, kp, kp_ref, 3, 0.0)
     assert pre == {"hand_approach": pytest.approx(10 * math.exp(-0.1))}
     obj = np.array([0.005, 0.0, 0.0])  # 5 mm from the reference, no rotation
-    t = position_reward(False, obj, I, np.zeros(3), I, kp, kp_ref, 3, 0.03)
+    t = position_reward(False, obj, IDENT, np.zeros(3), IDENT, kp, kp_ref, 3, 0.03)
     assert t["contact"] == pytest.approx(1.5)
     assert t["object"] == pytest.approx(10 * math.exp(-50 * 0.005))
     assert t["lift"] == 2.5
     assert t["hand"] == pytest.approx(4 * math.exp(-0.1))
-    far = position_reward(False, np.array([0.02, 0, 0]), I, np.zeros(3), I, kp, kp_ref, 0, 0.0)
+    far = position_reward(False, np.array([0.02, 0, 0]), IDENT, np.zeros(3), IDENT, kp, kp_ref, 0, 0.0)
     assert far["hand"] == 0.0 and far["lift"] == 0.0 and far["contact"] == 0.0
-    sq = position_reward(False, obj, I, np.zeros(3), I, kp, kp_ref, 0, 0.0, squared=True)
+    sq = position_reward(False, obj, IDENT, np.zeros(3), IDENT, kp, kp_ref, 0, 0.0, squared=True)
     assert sq["object"] == pytest.approx(10 * math.exp(-50 * 0.005**2))
 
 
 def _ctx(pregrasp: bool) -> StepContext:
     return StepContext(
-        step=1, frame=1, pregrasp=pregrasp, object_pos=np.zeros(3), object_quat=I,
-        ref_object_pos=np.array([0.0, 0.0, 0.004]), ref_object_quat=I,
+        step=1, frame=1, pregrasp=pregrasp, object_pos=np.zeros(3), object_quat=IDENT,
+        ref_object_pos=np.array([0.0, 0.0, 0.004]), ref_object_quat=IDENT,
         keypoints=np.zeros((6, 3)), ref_keypoints=np.full((6, 3), 0.01),
         finger_contact=np.array([0, 1, 1, 0, 0, 0], bool), object_lift=0.03, ref_object_lift=0.03,
         object_table_contact=False,

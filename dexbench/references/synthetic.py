@@ -219,7 +219,11 @@ def _cached(object_short: str, params: GraspParams) -> Reference:
     from dexbench.assets.objects import load_object
 
     asset = load_object(object_short)
+    from dexbench.assets.scene import SCENE_VERSION
+    from dexbench.tasks.env import ENV_VERSION
+
     key = {"kind": "builtin_reference", "version": GENERATOR_VERSION, "object": object_short,
+           "env": ENV_VERSION, "scene": SCENE_VERSION,
            "asset": asset.cache_key, "grasp": asdict(params), "mujoco": mujoco.__version__}
 
     def build(folder: Path) -> dict:

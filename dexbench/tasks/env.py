@@ -33,7 +33,7 @@ RESIDUAL_SCALE = 0.1  # *choice*: residual actions span ±10 % of each control r
 SETTLE_STEPS = 40  # physics steps (0.1 s) that let the object settle at reset, hand held
 AUGMENT_YAW = math.pi / 12  # rad, ±15° (ViViDex augmentation), off by default
 AUGMENT_SHIFT = 0.05  # m, ± xy shift, off by default
-ENV_VERSION = 1
+ENV_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -205,6 +205,9 @@ class DexEnv(gym.Env):
             self._set_object_pose(k, ref_pos[0, k], ref_quat[0, k])
         self._lift_out_of_table()
         mujoco.mj_step(m, d, nstep=SETTLE_STEPS)
+        # Only the object settles: the robot starts exactly at the reference start pose.
+        d.qpos[idx.robot_qpos] = self._start_qpos
+        d.qvel[idx.robot_dof] = 0.0
         d.time = 0.0
         state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
         mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)

@@ -4,28 +4,23 @@
 mass, fixed surface samples), from the real YCB mesh when the data root has it, else procedural.
 """
 
-from dexbench.assets.objects.asset import SURFACE_POINTS, ObjectAsset
-from dexbench.assets.objects.catalogue import OBJECTS, ObjectInfo, lookup, short_names
-from dexbench.assets.objects.decompose import COACD_SETTINGS, coacd_pieces
-from dexbench.assets.objects.loader import build_procedural, clear_memory_cache, load_object
-from dexbench.assets.objects.mesh_import import DEFAULT_DENSITY, import_ycb_mesh
-from dexbench.assets.objects.procedural import GENERATOR_VERSION, object_parts, procedural_mesh
+import importlib
 
-__all__ = [
-    "COACD_SETTINGS",
-    "DEFAULT_DENSITY",
-    "GENERATOR_VERSION",
-    "OBJECTS",
-    "SURFACE_POINTS",
-    "ObjectAsset",
-    "ObjectInfo",
-    "build_procedural",
-    "clear_memory_cache",
-    "coacd_pieces",
-    "import_ycb_mesh",
-    "load_object",
-    "lookup",
-    "object_parts",
-    "procedural_mesh",
-    "short_names",
-]
+_EXPORTS = {
+    "SURFACE_POINTS": "asset", "ObjectAsset": "asset",
+    "OBJECTS": "catalogue", "ObjectInfo": "catalogue", "lookup": "catalogue",
+    "short_names": "catalogue",
+    "COACD_SETTINGS": "decompose", "coacd_pieces": "decompose",
+    "build_procedural": "loader", "clear_memory_cache": "loader", "load_object": "loader",
+    "DEFAULT_DENSITY": "mesh_import", "import_ycb_mesh": "mesh_import",
+    "GENERATOR_VERSION": "procedural", "object_parts": "procedural",
+    "procedural_mesh": "procedural",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    """Lazy exports: the catalogue is needed at registration, trimesh only at ``make``."""
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f"dexbench.assets.objects.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

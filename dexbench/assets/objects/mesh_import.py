@@ -110,7 +110,8 @@ def import_ycb_mesh(
     """Import ``src_dir/textured.obj`` as an asset (cached).
 
     ``density`` in kg/m³; ``None`` means "the catalogue's published mass" (what `load_object`
-    uses: at 1250 kg/m³ the scanned cracker box would weigh 2.7 kg and the pitcher 3.2 kg). ``collision``: ``"auto"`` (``contact*.stl`` when present, else coacd),
+    uses: at 1250 kg/m³ the scanned cracker box would weigh 2.7 kg
+    and the pitcher 3.2 kg). ``collision``: ``"auto"`` (``contact*.stl`` when present, else coacd),
     ``"contact"`` (require the pieces) or ``"coacd"`` (decompose the decimated mesh).
     """
     if collision not in COLLISION_MODES:
