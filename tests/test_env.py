@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import subprocess
 import sys
@@ -188,8 +187,13 @@ def test_render_rgb_array():
     e.close()
 
 
-def test_import_is_fast():
-    code = "import time; t = time.perf_counter(); import dexbench, dexbench.registry; print(time.perf_counter() - t)"
+def test_registration_is_import_light():
+    """Registering every id imports neither MuJoCo nor trimesh (asset work waits for make)."""
+    code = (
+        "import sys, gymnasium as gym; n = sum(k.startswith('DexBench/') for k in gym.registry); "
+        "print(n, 'mujoco' in sys.modules, 'trimesh' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    print("import dexbench:", out.stdout.strip(), "s")
-    assert json.loads(out.stdout.strip()) >= 0
+    count, mujoco_loaded, trimesh_loaded = out.stdout.split()
+    assert int(count) >= 21
+    assert mujoco_loaded == "False" and trimesh_loaded == "False"

@@ -271,7 +271,7 @@ def test_shared_ycb_mustard_imports_with_contact_pieces() -> None:
     assert asset.source == "ycb"
     assert len(asset.collision_meshes) == len(mesh_import.contact_piece_files(folder))
     manifest = json.loads((asset.visual_mesh.parent / "manifest.json").read_text())
-    assert manifest["volume"] * DEFAULT_DENSITY == pytest.approx(asset.mass)
+    assert asset.mass == pytest.approx(asset.info.mass_kg)  # load_object uses the published mass
     np.testing.assert_allclose(manifest["bounds"], lookup("mustard").bounds_m, atol=0.002)
     assert manifest["n_faces"] <= mesh_import.VISUAL_FACES + 10
 

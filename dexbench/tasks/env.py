@@ -34,6 +34,8 @@ SETTLE_STEPS = 40  # physics steps (0.1 s) that let the object settle at reset, 
 AUGMENT_YAW = math.pi / 12  # rad, ±15° (ViViDex augmentation), off by default
 AUGMENT_SHIFT = 0.05  # m, ± xy shift, off by default
 ENV_VERSION = 2
+_BAD_STATE = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                               mujoco.mjtWarning.mjWARN_BADQACC)]
 
 
 @dataclass(frozen=True)
@@ -96,6 +98,12 @@ class DexEnv(gym.Env):
         self._define_spaces()
         self._init_state = None
         self.failure_distance = FAILURE_DISTANCE
+        idx = self.index
+        self._opos_idx = np.array([[a + i for i in range(3)] for a in idx.object_qpos])
+        self._oquat_idx = np.array([[a + 3 + i for i in range(4)] for a in idx.object_qpos])
+        self._ovel_idx = np.array([a + i for a in idx.object_dof for i in range(6)])
+        self._contact_code = idx.geom_link.copy()
+        self._contact_code[idx.table_geom] = 6
 
     # ------------------------------------------------------------------ setup
     def _prepare_reference(self) -> None:
@@ -215,34 +223,25 @@ class DexEnv(gym.Env):
 
     # ------------------------------------------------------------------ observation & context
     def _read(self) -> None:
-        d, idx = self.data, self.index
-        self._kp = d.site_xpos[idx.keypoint_site]
-        self._opos = np.stack([d.qpos[a : a + 3] for a in idx.object_qpos])
-        self._oquat = np.stack([d.qpos[a + 3 : a + 7] for a in idx.object_qpos])
-        self._fc = self._finger_contact()
+        d = self.data
+        self._kp = d.site_xpos[self.index.keypoint_site]
+        self._opos = d.qpos[self._opos_idx]
+        self._oquat = d.qpos[self._oquat_idx]
+        self._fc, self._table = self._contacts()
 
-    def _finger_contact(self) -> np.ndarray:
-        """(6,) bool: which link groups touch the first object (one pass over contacts)."""
+    def _contacts(self) -> tuple[np.ndarray, bool]:
+        """Which link groups (6,) and whether the table touch the first object: one vectorised
+        pass over the active contacts, no name lookups."""
         out = np.zeros(6, dtype=bool)
         n = self.data.ncon
-        if n:
-            geom = self.data.contact.geom[:n]
-            link, obj = self.index.geom_link, self.index.geom_object
-            l1, l2 = link[geom[:, 0]], link[geom[:, 1]]
-            o1, o2 = obj[geom[:, 0]], obj[geom[:, 1]]
-            hit = np.concatenate([l1[o2 == 0], l2[o1 == 0]])
-            out[hit[hit >= 0]] = True
-        return out
-
-    def _table_contact(self) -> bool:
-        n = self.data.ncon
         if not n:
-            return False
+            return out, False
         geom = self.data.contact.geom[:n]
-        obj = self.index.geom_object
-        t = self.index.table_geom
-        return bool(np.any(((geom[:, 0] == t) & (obj[geom[:, 1]] == 0))
-                           | ((geom[:, 1] == t) & (obj[geom[:, 0]] == 0))))
+        other = self._contact_code[geom]  # (n, 2): link group, 6 = table, -1 = anything else
+        on_obj = self.index.geom_object[geom] == 0
+        hit = np.concatenate([other[on_obj[:, 1], 0], other[on_obj[:, 0], 1]])
+        out[hit[(hit >= 0) & (hit < 6)]] = True
+        return out, bool((hit == 6).any())
 
     def _context(self, k: int) -> StepContext:
         f = min(k, self.horizon)
@@ -253,7 +252,7 @@ class DexEnv(gym.Env):
             keypoints=self._kp, ref_keypoints=self._ep_ref_kp[f], finger_contact=self._fc,
             object_lift=float(self._opos[0, 2] - self._start_opos[0, 2]),
             ref_object_lift=float(self._ep_ref_pos[f, 0, 2] - self._ep_ref_pos[0, 0, 2]),
-            object_table_contact=self._table_contact(),
+            object_table_contact=self._table,
         )
 
     def _observation(self, k: int) -> np.ndarray:
@@ -263,7 +262,7 @@ class DexEnv(gym.Env):
         o[L["robot_qvel"]] = d.qvel[idx.robot_dof]
         o[L["object_pos"]] = self._opos.ravel()
         o[L["object_quat"]] = self._oquat.ravel()
-        o[L["object_vel"]] = np.concatenate([d.qvel[a : a + 6] for a in idx.object_dof])
+        o[L["object_vel"]] = d.qvel[self._ovel_idx]
         o[L["keypoints"]] = self._kp.ravel()
         o[L["keypoints_to_object"]] = (self._opos[0] - self._kp).ravel()
         o[L["object_to_goal"]] = (self._ep_goal - self._opos).ravel()
@@ -325,14 +324,13 @@ class DexEnv(gym.Env):
                            self._ctrl_hi)
         d = self.data
         d.ctrl[self.index.actuators] = ctrl
-        nwarn = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+        nwarn = int(d.warning.number[_BAD_STATE].sum())
         mujoco.mj_step(self.model, d, nstep=self.n_substeps)
         k += 1
         self._k = k
         physics_error = None
-        if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number != nwarn or not np.isfinite(
-            d.qpos
-        ).all():
+        # MuJoCo resets the data itself on a bad position/velocity/acceleration and warns.
+        if int(d.warning.number[_BAD_STATE].sum()) != nwarn:
             physics_error = (
                 f"physics became unstable at step {k} (non-finite or bad accelerations); the "
                 "episode ended — check the action magnitudes or the model"
