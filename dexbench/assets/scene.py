@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 import trimesh
 
-from dexbench.assets.hands.spec import LINK_GROUPS, HandSpec
+from dexbench.assets.hands.spec import HandSpec
 
 TIMESTEP = 0.0025  # s
 #: Solver settings of the project that produced the DexYCB-derived references (shared/README).
@@ -203,7 +203,6 @@ def _index(model: mujoco.MjModel, hand: HandSpec, n_objects: int) -> SceneIndex:
         hits = np.nonzero(object_body == body)[0]
         if hits.size:
             geom_object[g] = hits[0]
-    assert len(LINK_GROUPS) == 6
     return SceneIndex(
         robot_qpos=model.jnt_qposadr[jid].copy(),
         robot_dof=model.jnt_dofadr[jid].copy(),

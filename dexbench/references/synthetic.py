@@ -165,7 +165,7 @@ def demonstrate(object_short: str, p: GraspParams) -> Reference:
     model, index = build_scene(hand, [asset])
     start = np.array([START_XY[0], START_XY[1], asset.rest_height + 1e-4])
     quat = np.array([math.cos(p.yaw / 2), 0.0, 0.0, math.sin(p.yaw / 2)])
-    top = np.array([START_XY[0], START_XY[1], _top_height(asset, p.yaw)])
+    top = np.array([START_XY[0], START_XY[1], _top_height(asset)])
     qpos, pregrasp = scripted_qpos(model, hand, index.keypoint_site[0], top, p)
     keypoints = _keypoints(model, index.robot_qpos, index.keypoint_site, qpos)
     T = len(qpos)
@@ -199,7 +199,7 @@ def demonstrate(object_short: str, p: GraspParams) -> Reference:
     ).validate(f"builtin:{object_short}")
 
 
-def _top_height(asset, yaw: float) -> float:
+def _top_height(asset) -> float:
     """z (m) of the object's top when it rests upright."""
     return asset.rest_height + asset.info.bounds_m[1][2]
 
@@ -219,10 +219,12 @@ def _cached(object_short: str, params: GraspParams) -> Reference:
     from dexbench.assets.objects import load_object
 
     asset = load_object(object_short)
+    from dexbench.assets.hands import get_hand
     from dexbench.assets.scene import SCENE_VERSION
     from dexbench.tasks.env import ENV_VERSION
 
     key = {"kind": "builtin_reference", "version": GENERATOR_VERSION, "object": object_short,
+           "hand": get_hand("adroit").version,
            "env": ENV_VERSION, "scene": SCENE_VERSION,
            "asset": asset.cache_key, "grasp": asdict(params), "mujoco": mujoco.__version__}
 

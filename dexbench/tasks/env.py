@@ -20,9 +20,9 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from dexbench.assets.hands import HandSpec
+from dexbench.assets.hands import LINK_GROUPS, HandSpec
 from dexbench.assets.scene import build_scene
-from dexbench.errors import ActionError
+from dexbench.errors import ActionError, ReferenceFormatError
 from dexbench.references.reference import Reference
 from dexbench.rewards import ComposedReward, StepContext
 from dexbench.tasks.family import EpisodeRecord, Family
@@ -34,6 +34,8 @@ SETTLE_STEPS = 40  # physics steps (0.1 s) that let the object settle at reset, 
 AUGMENT_YAW = math.pi / 12  # rad, ±15° (ViViDex augmentation), off by default
 AUGMENT_SHIFT = 0.05  # m, ± xy shift, off by default
 ENV_VERSION = 2
+_N_GROUPS = len(LINK_GROUPS)  # palm + five fingers
+_TABLE = _N_GROUPS  # contact code of the table in the per-geom contact lookup
 _BAD_STATE = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
                                mujoco.mjtWarning.mjWARN_BADQACC)]
 
@@ -103,7 +105,7 @@ class DexEnv(gym.Env):
         self._oquat_idx = np.array([[a + 3 + i for i in range(4)] for a in idx.object_qpos])
         self._ovel_idx = np.array([a + i for a in idx.object_dof for i in range(6)])
         self._contact_code = idx.geom_link.copy()
-        self._contact_code[idx.table_geom] = 6
+        self._contact_code[idx.table_geom] = _TABLE
 
     # ------------------------------------------------------------------ setup
     def _prepare_reference(self) -> None:
@@ -120,8 +122,6 @@ class DexEnv(gym.Env):
         qref = ref.robot_qpos.get(self.hand.name)
         kref = ref.robot_keypoints.get(self.hand.name)
         if qref is None or kref is None:
-            from dexbench.errors import ReferenceFormatError
-
             raise ReferenceFormatError(
                 f"{self.task_id}: reference has no robot_qpos/keypoints for hand "
                 f"{self.hand.name!r}: retarget it first"
@@ -232,16 +232,16 @@ class DexEnv(gym.Env):
     def _contacts(self) -> tuple[np.ndarray, bool]:
         """Which link groups (6,) and whether the table touch the first object: one vectorised
         pass over the active contacts, no name lookups."""
-        out = np.zeros(6, dtype=bool)
+        out = np.zeros(_N_GROUPS, dtype=bool)
         n = self.data.ncon
         if not n:
             return out, False
         geom = self.data.contact.geom[:n]
-        other = self._contact_code[geom]  # (n, 2): link group, 6 = table, -1 = anything else
+        other = self._contact_code[geom]  # (n, 2): link group, _TABLE = table, -1 = anything else
         on_obj = self.index.geom_object[geom] == 0
         hit = np.concatenate([other[on_obj[:, 1], 0], other[on_obj[:, 0], 1]])
-        out[hit[(hit >= 0) & (hit < 6)]] = True
-        return out, bool((hit == 6).any())
+        out[hit[(hit >= 0) & (hit < _N_GROUPS)]] = True
+        return out, bool((hit == _TABLE).any())
 
     def _context(self, k: int) -> StepContext:
         f = min(k, self.horizon)
@@ -379,7 +379,7 @@ class DexEnv(gym.Env):
         self._rec_opos = np.zeros((n, K, 3))
         self._rec_oquat = np.zeros((n, K, 4))
         self._rec_kp = np.zeros((n, M, 3))
-        self._rec_fc = np.zeros((n, 6), dtype=bool)
+        self._rec_fc = np.zeros((n, _N_GROUPS), dtype=bool)
 
     def _record(self, k: int) -> None:
         self._rec_opos[k] = self._opos
