@@ -1,4 +1,5 @@
-"""The ``dexbench`` command: ``list``, ``info``, ``evaluate`` and ``data import``.
+"""The ``dexbench`` command: ``list``, ``info``, ``evaluate``, ``report``, ``ablate``,
+``leaderboard build`` and ``data import``.
 
 Imports are lazy so that ``dexbench list`` does not load MuJoCo.
 """
@@ -15,7 +16,8 @@ from typing import Any
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dexbench", description="DexBench: dexterous-hand benchmark")
-    sub = p.add_subparsers(dest="command", required=True, metavar="{list,info,evaluate,report,ablate,data}")
+    sub = p.add_subparsers(dest="command", required=True,
+                           metavar="{list,info,evaluate,report,ablate,leaderboard,data}")
 
     ls = sub.add_parser("list", help="print task ids, one per line")
     ls.add_argument("--family", help="e.g. Relocate")
@@ -87,6 +89,14 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--run", type=int, default=None, metavar="ID",
                      help="the store's run to report (default: the latest)")
     rep.add_argument("--runs", action="store_true", help="list the store's runs instead")
+
+    lb = sub.add_parser("leaderboard", help="validate leaderboard submissions and render the page")
+    lb_sub = lb.add_subparsers(dest="leaderboard_command", required=True)
+    lbb = lb_sub.add_parser("build", help="validate submissions/, write README.md, index.html, plots/")
+    lbb.add_argument("--root", type=Path, default=Path("leaderboard"),
+                     help="the leaderboard folder (default: ./leaderboard)")
+    lbb.add_argument("--check", action="store_true",
+                     help="write nothing; fail if a submission is rejected or the page is out of date")
     return p
 
 
@@ -330,8 +340,31 @@ def _cmd_ablate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_leaderboard(args: argparse.Namespace) -> int:
+    from dexbench.leaderboard import build
+
+    result = build(args.root, check=args.check)
+    for sub in result.accepted:
+        overall = sub.summary["overall"]
+        low, high = overall["ci95"]["success"]
+        print(f"accepted  {sub.suite}/{sub.entry}: success {_fmt(overall['success'])} "
+              f"[{_fmt(low)}, {_fmt(high)}]")
+    for folder, reason in result.rejected:
+        print(f"rejected  {folder}: {reason}", file=sys.stderr)
+    for path in result.stale:
+        print(f"{path} is out of date: run `dexbench leaderboard build`", file=sys.stderr)
+    if result.plots_skipped:
+        print(f"plots skipped: {result.plots_skipped}")
+    if not args.check:
+        pages = (f"wrote {', '.join(map(str, result.written))}" if result.written
+                 else f"{args.root / 'README.md'} and index.html unchanged")
+        print(f"{pages}; {len(result.plots)} plots in {args.root / 'plots'}")
+    return 0 if result.ok else 1
+
+
 COMMANDS = {"list": _cmd_list, "info": _cmd_info, "evaluate": _cmd_evaluate, "data": _cmd_data,
-            "ablate": _cmd_ablate, "report": _cmd_report}
+            "ablate": _cmd_ablate, "report": _cmd_report,
+            "leaderboard": _cmd_leaderboard}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

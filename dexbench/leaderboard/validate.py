@@ -1,0 +1,327 @@
+"""Loading and checking leaderboard submissions.
+
+A submission is a folder ``<root>/submissions/<suite>/<entry>/`` holding
+
+- ``results.json``: what ``dexbench evaluate --suite <suite> --json`` wrote (config, every
+  episode record, summary), unchanged;
+- ``meta.yaml``: ``name``, ``authors`` (a list, or one string), ``policy_type`` (``state``,
+  ``vision`` or ``privileged``) and optionally ``url`` (http/https) and ``description``.
+
+`load_submission` accepts a submission only if it is complete and consistent, and otherwise
+raises `Rejected` with a one-line reason. It checks, from the files alone (no env is built and
+MuJoCo is not imported):
+
+- the metadata (required keys, types, no unknown keys, a known policy type);
+- the suite: the run names this folder's suite (the whole suite, not a split), and its version is
+  the checked-in manifest's (``dexbench/suites/<suite>.json``); the run used the suite's tasks,
+  seed and episodes per task, and no env option that changes the task; the reference oracle's
+  ``teleport_object`` and the built-in oracles (`PRIVILEGED_POLICIES`) need ``policy_type:
+  privileged``;
+- the episodes: well-formed records, exactly one per (task, seed) the suite asks for — none
+  missing, none extra, none duplicated — with success in [0, 1] and 0 for failed episodes;
+- the summary: every number of it (per-task and overall means, 95% intervals, episode and
+  failure counts) is recomputed from the records with `dexbench.evaluation.summary.summarise`
+  and must match to `TOLERANCE`.
+
+What it cannot check is that the episodes were really run: that needs rerunning the policy.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from dexbench.errors import DexBenchError
+from dexbench.evaluation.summary import summarise
+
+POLICY_TYPES = ("state", "vision", "privileged")
+META_REQUIRED = ("name", "authors", "policy_type")
+META_OPTIONAL = ("url", "description")
+#: Env options that leave the task as the suite defines it (the reward does not enter the metrics).
+TASK_NEUTRAL_ENV_KWARGS = ("reward", "action_mode", "render_mode", "camera")
+#: Env options that make an entry privileged (the reference oracle teleports the objects).
+PRIVILEGED_ENV_KWARGS = ("teleport_object",)
+#: Built-in policy specs that see more than a deployed policy could (the reference oracle; the
+#: planning oracle, which reads the simulator).
+PRIVILEGED_POLICIES = ("reference", "oracle")
+TOLERANCE = 1e-9
+RESULTS_FILE = "results.json"
+META_FILE = "meta.yaml"
+_BLOCK_COUNTS = ("n_episodes", "n_failed")
+
+
+class Rejected(DexBenchError):
+    """A submission that is not accepted; the message is the one-line reason."""
+
+
+@dataclass
+class Submission:
+    """An accepted submission: its metadata, run config, episodes (canonical order) and the
+    summary recomputed from them."""
+
+    suite: str
+    entry: str
+    path: Path
+    meta: dict[str, Any]
+    config: dict[str, Any]
+    episodes: list[dict[str, Any]]
+    summary: dict[str, Any]
+    suite_version: int = 0
+    tasks: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def name(self) -> str:
+        return str(self.meta["name"])
+
+    @property
+    def privileged(self) -> bool:
+        return self.meta["policy_type"] == "privileged"
+
+
+def find_submissions(root: Path) -> list[Path]:
+    """Every ``<root>/submissions/<suite>/<entry>`` folder, sorted."""
+    base = Path(root) / "submissions"
+    if not base.is_dir():
+        return []
+    return sorted(p for suite in base.iterdir() if suite.is_dir()
+                  for p in suite.iterdir() if p.is_dir())
+
+
+def load_submission(path: Path) -> Submission:
+    """The accepted submission in folder ``path`` (``.../<suite>/<entry>``), or `Rejected`."""
+    try:
+        return _load(Path(path))
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+        # Files of an unexpected shape somewhere the checks do not look first.
+        raise Rejected(f"malformed submission ({type(exc).__name__}: {_first_line(exc)})") from None
+
+
+def _load(path: Path) -> Submission:
+    suite_name, entry = path.parent.name, path.name
+    meta = check_meta(_read_yaml(path / META_FILE))
+    data = _read_json(path / RESULTS_FILE)
+    config = data.get("config")
+    if not isinstance(config, dict):
+        raise Rejected(f"{RESULTS_FILE} has no config: submit the file `dexbench evaluate --json` "
+                       "writes")
+    suite = _check_suite(config, suite_name)
+    _check_privileged(config, meta["policy_type"])
+    episodes = _check_episodes(data.get("episodes"), suite)
+    stored = data.get("summary")
+    if not isinstance(stored, dict):
+        raise Rejected(f"{RESULTS_FILE} has no summary")
+    summary = _check_summary(stored, episodes)
+    return Submission(suite_name, entry, path, meta, config, episodes, summary,
+                      suite_version=suite.version, tasks=suite.tasks)
+
+
+# ---------------------------------------------------------------- files
+def _read_json(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise Rejected(f"no {path.name}: add the file `dexbench evaluate --json` wrote")
+    try:
+        data = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise Rejected(f"{path.name} is not valid JSON ({_first_line(exc)})") from None
+    if not isinstance(data, dict):
+        raise Rejected(f"{path.name} is not a JSON object")
+    return data
+
+
+def _read_yaml(path: Path) -> Any:
+    if not path.is_file():
+        raise Rejected(f"no {path.name}: add one with {', '.join(META_REQUIRED)}")
+    try:
+        return yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise Rejected(f"{path.name} is not valid YAML ({_first_line(exc)})") from None
+
+
+def _first_line(exc: Exception) -> str:
+    return str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+
+
+# ---------------------------------------------------------------- metadata
+def check_meta(raw: Any) -> dict[str, Any]:
+    """Normalised metadata (``authors`` as a list, ``url``/``description`` as strings)."""
+    if not isinstance(raw, dict):
+        raise Rejected(f"{META_FILE} must be a mapping with {', '.join(META_REQUIRED)}")
+    missing = [k for k in META_REQUIRED if k not in raw]
+    if missing:
+        raise Rejected(f"{META_FILE} lacks {', '.join(missing)}")
+    unknown = sorted(set(raw) - set(META_REQUIRED) - set(META_OPTIONAL))
+    if unknown:
+        raise Rejected(f"{META_FILE} has unknown keys {', '.join(map(str, unknown))} (allowed: "
+                       f"{', '.join(META_REQUIRED + META_OPTIONAL)})")
+    meta = dict(raw)
+    if not isinstance(meta["name"], str) or not meta["name"].strip():
+        raise Rejected(f"{META_FILE}: name must be a non-empty string")
+    authors = meta["authors"]
+    authors = [authors] if isinstance(authors, str) else authors
+    if (not isinstance(authors, list) or not authors
+            or not all(isinstance(a, str) and a.strip() for a in authors)):
+        raise Rejected(f"{META_FILE}: authors must be a name or a list of names")
+    meta["authors"] = authors
+    if meta["policy_type"] not in POLICY_TYPES:
+        raise Rejected(f"{META_FILE}: policy_type {meta['policy_type']!r} is not one of "
+                       f"{', '.join(POLICY_TYPES)}")
+    for key in META_OPTIONAL:
+        value = meta.get(key) or ""
+        if not isinstance(value, str):
+            raise Rejected(f"{META_FILE}: {key} must be a string")
+        meta[key] = value.strip()
+    if meta["url"] and not re.match(r"^https?://\S+$", meta["url"]):
+        raise Rejected(f"{META_FILE}: url {meta['url']!r} is not an http(s) address")
+    return meta
+
+
+# ---------------------------------------------------------------- suite and config
+def _check_suite(config: dict[str, Any], suite_name: str) -> Any:
+    from dexbench.suites import load_suite, suite_names
+
+    run_suite = config.get("suite")
+    if not isinstance(run_suite, dict) or "name" not in run_suite:
+        raise Rejected(f"the run names no suite: evaluate with --suite {suite_name}")
+    name = str(run_suite["name"])
+    if ":" in name:
+        raise Rejected(f"the run is the split {name}: the leaderboard takes whole suites")
+    if name != suite_name:
+        raise Rejected(f"the run is of suite {name!r} but is filed under {suite_name!r}")
+    if suite_name not in suite_names():
+        raise Rejected(f"unknown suite {suite_name!r} (suites: {', '.join(suite_names())})")
+    suite = load_suite(suite_name)
+    if run_suite.get("version") != suite.version:
+        raise Rejected(f"suite {suite_name} v{run_suite.get('version')}, but the current manifest "
+                       f"is v{suite.version}: rerun the evaluation with this dexbench")
+    tasks = config.get("tasks")
+    if not isinstance(tasks, list) or set(tasks) != set(suite.tasks):
+        tasks = tasks if isinstance(tasks, list) else []
+        missing = [t for t in suite.tasks if t not in tasks]
+        extra = [t for t in tasks if t not in suite.tasks]
+        raise Rejected(f"the run's tasks are not suite {suite_name} v{suite.version}'s: "
+                       f"{len(missing)} missing, {len(extra)} extra "
+                       f"(e.g. {(missing or extra or ['?'])[0]})")
+    if config.get("seed") != suite.seed or config.get("episodes") != suite.episodes:
+        raise Rejected(f"the run has {config.get('episodes')} episode(s) per task from seed "
+                       f"{config.get('seed')}; suite {suite_name} v{suite.version} asks for "
+                       f"{suite.episodes} from seed {suite.seed}")
+    return suite
+
+
+def _check_privileged(config: dict[str, Any], policy_type: str) -> None:
+    env_kwargs = config.get("env_kwargs") or {}
+    if not isinstance(env_kwargs, dict):
+        raise Rejected("config.env_kwargs is not a mapping")
+    changed = sorted(k for k in env_kwargs if k not in TASK_NEUTRAL_ENV_KWARGS
+                     and k not in PRIVILEGED_ENV_KWARGS)
+    if changed:
+        raise Rejected(f"env options {', '.join(changed)} change the task: the suite allows only "
+                       f"{', '.join(TASK_NEUTRAL_ENV_KWARGS)}")
+    privileged = [k for k in PRIVILEGED_ENV_KWARGS if env_kwargs.get(k)]
+    if privileged and policy_type != "privileged":
+        raise Rejected(f"env option {privileged[0]} gives the policy privileged access: set "
+                       "policy_type: privileged")
+    spec = str(config.get("policy", "")).strip()
+    if spec in PRIVILEGED_POLICIES and policy_type != "privileged":
+        raise Rejected(f"policy {spec!r} is a privileged oracle: set policy_type: privileged")
+
+
+# ---------------------------------------------------------------- episodes
+def _number(value: Any) -> bool:
+    return value is None or (isinstance(value, (int, float)) and not isinstance(value, bool))
+
+
+def _check_episodes(raw: Any, suite: Any) -> list[dict[str, Any]]:
+    """The records in canonical (suite task, seed) order, metrics with null read as NaN."""
+    if not isinstance(raw, list):
+        raise Rejected(f"{RESULTS_FILE} has no episode records")
+    expected = [(t, suite.seed + i) for t in suite.tasks for i in range(suite.episodes)]
+    wanted = set(expected)
+    by_key: dict[tuple[str, int], dict[str, Any]] = {}
+    for i, rec in enumerate(raw):
+        if (not isinstance(rec, dict) or not isinstance(rec.get("task_id"), str)
+                or not isinstance(rec.get("seed"), int) or not isinstance(rec.get("metrics"), dict)
+                or not (rec.get("error") is None or isinstance(rec.get("error"), str))):
+            raise Rejected(f"episode record {i} is malformed (needs task_id, seed, metrics, error)")
+        key = (rec["task_id"], rec["seed"])
+        where = f"{_short(key[0])} seed {key[1]}"
+        if key not in wanted:
+            raise Rejected(f"unexpected episode {where}: not in suite {suite.name} v{suite.version}")
+        if key in by_key:
+            raise Rejected(f"duplicate episode {where}")
+        bad = [k for k, v in rec["metrics"].items() if not _number(v)]
+        if bad:
+            raise Rejected(f"episode {where}: metric {bad[0]} is not a number")
+        metrics = {k: (math.nan if v is None else float(v)) for k, v in rec["metrics"].items()}
+        success = metrics.get("success", math.nan)
+        if not (math.isnan(success) or 0.0 <= success <= 1.0):
+            raise Rejected(f"episode {where}: success {success:g} is outside [0, 1]")
+        if rec["error"] is not None and success != 0.0:
+            raise Rejected(f"episode {where} failed ({rec['error'][:60]}) but counts success "
+                           f"{success:g}")
+        by_key[key] = {**rec, "metrics": metrics}
+    missing = [k for k in expected if k not in by_key]
+    if missing:
+        n = len(missing)
+        raise Rejected(f"missing {n} episode{'s' if n != 1 else ''} of {len(expected)} "
+                       f"(e.g. {_short(missing[0][0])} seed {missing[0][1]})")
+    return [by_key[k] for k in expected]
+
+
+def _short(task_id: str) -> str:
+    return task_id.split("/", 1)[-1]
+
+
+# ---------------------------------------------------------------- summary
+def _same(stored: Any, computed: float) -> bool:
+    if stored is None:
+        return math.isnan(computed)
+    if not _number(stored):
+        return False
+    if math.isnan(computed) or math.isnan(float(stored)):
+        return math.isnan(computed) and math.isnan(float(stored))
+    return math.isclose(float(stored), computed, rel_tol=TOLERANCE, abs_tol=TOLERANCE)
+
+
+def _fmt(value: Any) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "null"
+    return f"{value:.12g}" if isinstance(value, float) else repr(value)
+
+
+def _check_summary(stored: dict[str, Any], episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """The summary recomputed from ``episodes``; `Rejected` at the first number that differs."""
+    overall = stored.get("overall")
+    if not isinstance(overall, dict) or not isinstance(stored.get("tasks"), dict):
+        raise Rejected("summary edited: it lacks the tasks or overall block")
+    keys = [k for k in overall if k not in ("ci95", *_BLOCK_COUNTS)]  # the run's metric columns
+    if "success" not in keys:
+        raise Rejected("summary edited: the overall block has no success")
+    computed = summarise(episodes, keys)
+    if set(stored["tasks"]) != set(computed["tasks"]):
+        odd = sorted(set(stored["tasks"]) ^ set(computed["tasks"]))
+        raise Rejected(f"summary edited: its task blocks differ from the episodes' (e.g. "
+                       f"{_short(odd[0])})")
+    blocks = [(_short(t), stored["tasks"][t], b) for t, b in computed["tasks"].items()]
+    blocks.append(("overall", overall, computed["overall"]))
+    for where, got, want in blocks:
+        if not isinstance(got, dict) or set(got) != set(want):
+            raise Rejected(f"summary edited: the {where} block has other keys than the episodes give")
+        for key in (*keys, *_BLOCK_COUNTS):
+            if not _same(got[key], float(want[key])):
+                raise Rejected(f"summary edited: {where} {key} says {_fmt(got[key])}, episodes "
+                               f"give {_fmt(want[key])}")
+        ci = got["ci95"]
+        for key in keys:
+            pair = ci.get(key) if isinstance(ci, dict) else None
+            if (not isinstance(pair, list) or len(pair) != 2
+                    or not all(_same(g, w) for g, w in zip(pair, want["ci95"][key], strict=True))):
+                raise Rejected(f"summary edited: {where} {key} 95% CI says {pair}, episodes give "
+                               f"[{_fmt(want['ci95'][key][0])}, {_fmt(want['ci95'][key][1])}]")
+    return computed
