@@ -80,8 +80,14 @@ def _parser() -> argparse.ArgumentParser:
                          "episodes already there")
     ev.add_argument("--step-timeout", type=_positive_float, default=None, metavar="S",
                     help="a policy step slower than S seconds fails the episode (policy_timeout)")
+    ev.add_argument("--episode-timeout", type=_positive_float, default=None, metavar="S",
+                    help="a worker silent for S seconds during an episode is killed and the episode "
+                         "failed (worker_hung); default: --step-timeout x horizon + a margin")
     ev.add_argument("--backend", choices=("local", "ray"), default="local",
-                    help="local processes (default) or Ray (needs the `distributed` extra)")
+                    help="local processes (default) or Ray actors (needs the `distributed` extra)")
+    ev.add_argument("--ray-address", metavar="ADDR", default=None,
+                    help="with --backend ray: the cluster to join (default RAY_ADDRESS, else a local "
+                         "instance with --workers CPUs)")
 
     rep = sub.add_parser("report", help="print the Markdown summary of a results file")
     rep.add_argument("results", type=Path, metavar="RESULTS",
@@ -205,12 +211,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from dexbench.evaluation import ConsoleProgress, evaluate, markdown_table, write_json
 
     if args.backend == "ray":
-        import importlib.util
+        from dexbench.evaluation.ray_backend import import_ray
 
-        if importlib.util.find_spec("ray") is None:
-            raise DexBenchError("Ray backend needs the `distributed` extra (pip install ray), or "
-                                "use --workers N")
-        raise DexBenchError("the Ray backend is not implemented yet: use --workers N")
+        import_ray()  # a missing extra: one line, before any work
+    elif args.ray_address:
+        raise DexBenchError("--ray-address needs --backend ray")
     if args.resume and args.store is None:
         raise DexBenchError("--resume needs --store DB (the results file to resume)")
     seed, episodes, suite = args.seed, args.episodes, None
@@ -236,7 +241,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     progress = None if args.quiet else ConsoleProgress(_progress)
     result = evaluate(task_ids, args.policy, episodes, seed, env_kwargs, progress=progress,
                       store=args.store, resume=args.resume, workers=args.workers,
-                      step_timeout_s=args.step_timeout, suite=suite)
+                      step_timeout_s=args.step_timeout, suite=suite, backend=args.backend,
+                      episode_timeout_s=args.episode_timeout, ray_address=args.ray_address)
     print()
     print(_summary_table(result["summary"]))
     if args.store is not None:

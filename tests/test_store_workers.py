@@ -328,6 +328,57 @@ def test_worker_crash_fails_only_that_episode(tmp_path):
         assert len(db.episodes(res["run_id"])) == 4
 
 
+HANGS = textwrap.dedent(
+    """
+    import signal, time
+    from dexbench.policies.baselines import ReplayPolicy
+
+    class Hangs(ReplayPolicy):
+        # Seed 1, at step 3: blocks SIGALRM (the step timeout's signal) and sleeps, a stand-in
+        # for a call stuck in native code that the per-step timeout cannot interrupt.
+        def reset(self, task_info):
+            super().reset(task_info)
+            self.seed = task_info["seed"]
+        def act(self, obs):
+            if self.seed == 1 and self._step == 3:
+                signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})
+                time.sleep(600)
+            return super().act(obs)
+    """
+)
+
+
+@pytest.mark.parametrize("workers", [2, pytest.param(1, marks=pytest.mark.slow)])
+def test_hung_worker_is_killed(tmp_path, workers):
+    """A worker silent past the episode deadline is killed: that episode fails as
+    ``worker_hung``, a fresh worker runs the rest of its chunk, the run ends in bounded time.
+    With workers=1 the episode timeout runs the episodes in one worker process."""
+    f = tmp_path / "hangs.py"
+    f.write_text(HANGS)
+    t0 = time.perf_counter()
+    res = evaluate(TASKS[:1], f"{f}:Hangs", episodes=4, seed=0, step_timeout_s=0.5,
+                   episode_timeout_s=6, workers=workers, store=tmp_path / "h.sqlite")
+    assert time.perf_counter() - t0 < 60
+    first, hung, *rest = res["episodes"]
+    assert hung["seed"] == 1 and hung["terminated_reason"] == "worker_hung"
+    assert hung["error"] == "worker hung: no result for 6 s (killed)"
+    assert hung["metrics"]["success"] == 0.0
+    replay = evaluate(TASKS[:1], "replay", episodes=4, seed=0)["episodes"]
+    _assert_same_episodes([first, *rest], [replay[0], *replay[2:]])
+    assert res["summary"]["overall"]["n_failed"] == 1
+    with ResultsStore(tmp_path / "h.sqlite") as db:
+        _assert_same_episodes(db.episodes(res["run_id"]), res["episodes"])
+
+
+def test_episode_deadline():
+    from dexbench.evaluation.parallel import EPISODE_MARGIN_S, STEP_MARGIN_S, episode_deadline
+
+    assert episode_deadline(100, None, None) is None  # no step timeout, no episode timeout
+    assert episode_deadline(100, 0.5, 30) == 30.0  # explicit wins
+    assert episode_deadline(100, 0.5, None) == pytest.approx(
+        0.5 * 100 + STEP_MARGIN_S * 100 + EPISODE_MARGIN_S)
+
+
 def test_timeout_outside_the_main_thread_falls_back(monkeypatch):
     """No SIGALRM off the main thread: a slow call is still a timeout once it returns."""
     from dexbench.evaluation import runner
@@ -401,12 +452,23 @@ def test_console_progress():
     assert plain.getvalue().splitlines() == [f"{TASKS[0]}  seed=4  success=1  steps=5  (horizon)"]
 
 
-def test_cli_errors_are_one_line(capsys):
+def test_cli_errors_are_one_line(capsys, monkeypatch):
     from dexbench.cli import main
 
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if the `distributed` extra were absent
     assert main(["evaluate", "--task", TASKS[0], "--policy", "zero", "--backend", "ray"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "Ray backend needs the `distributed` extra" in err[0]
+    assert len(err) == 1 and "the Ray backend needs the `distributed` extra" in err[0]
+    assert 'pip install "dexbench[distributed]"' in err[0]
+    with pytest.raises(dexbench.errors.DexBenchError, match="distributed"):
+        evaluate(TASKS[:1], "zero", 1, 0, backend="ray")
+    assert main(["evaluate", "--task", TASKS[0], "--policy", "zero", "--ray-address", "x:1"]) == 2
+    assert "--ray-address needs --backend ray" in capsys.readouterr().err
+    from dexbench.evaluation.ray_backend import _probe
+
+    with pytest.raises(dexbench.errors.DexBenchError, match="no Ray cluster answers at 127.0.0.1:1"):
+        _probe("127.0.0.1:1")  # ray.init would retry a dead address for minutes
+    _probe("auto")  # left to Ray
     assert main(["evaluate", "--task", TASKS[0], "--policy", "zero", "--resume"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--resume needs --store" in err[0]

@@ -13,11 +13,21 @@ Since every episode starts with ``env.reset(seed=...)`` and ``policy.reset(task_
 re-seeds the baselines), a record does not depend on which worker ran it or what ran before.
 
 A worker that dies mid-episode (a crash in native code) fails that episode with reason
-``worker_crash``; the rest of its chunk goes back on the queue for a fresh worker. An exception
-outside an episode (the policy or an env cannot be built) stops the evaluation with
-`WorkerError`, as it would without workers. Workers are started with ``spawn``, which imports
-the main module in each: a script calling ``evaluate(workers=N)`` needs the usual
-``if __name__ == "__main__":`` guard (the error says so).
+``worker_crash``; the rest of its chunk goes back on the queue for a fresh worker. A worker that
+sends nothing for longer than the episode deadline (`episode_deadline`: ``episode_timeout_s``, or
+``step_timeout_s`` × the task's horizon plus a margin) is hung — stuck in native code, or with
+SIGALRM blocked, where the per-step timeout cannot reach it: the parent kills it, fails that
+episode with reason ``worker_hung`` and gives the rest of its chunk to a fresh worker. The
+deadline runs from the worker's "episode starts" message (after its env is built, so a cold
+asset cache is never mistaken for a hang) to the episode's record. An exception outside an
+episode (the policy or an env cannot be built) stops the evaluation with `WorkerError`, as it
+would without workers. Workers are started with ``spawn``, which imports the main module in
+each: a script calling ``evaluate(workers=N)`` needs the usual ``if __name__ == "__main__":``
+guard (the error says so).
+
+The worker side (`EpisodeRunner`: the policy, the env cache, one episode) and the parent-side
+pieces (`plan_chunks`, `episode_deadline`, `failed_record`) are shared with the Ray backend
+(`dexbench.evaluation.ray_backend`).
 """
 
 from __future__ import annotations
@@ -39,8 +49,13 @@ from dexbench.errors import DexBenchError
 ENV_BUILD_COST = 2.0
 #: Envs a worker keeps open (least recently used closed first).
 ENV_CACHE_SIZE = 2
-#: Fresh workers started to replace crashed ones before the evaluation gives up.
+#: Fresh workers started to replace crashed ones before the evaluation gives up (workers killed
+#: as hung do not count: each of those costs a whole deadline and fails exactly one episode).
 MAX_RESTARTS = 4
+#: The derived episode deadline: ``step_timeout_s`` per step for the policy, plus this much per
+#: step for the physics and this much per episode (reset, metrics, a loaded machine).
+STEP_MARGIN_S = 0.1
+EPISODE_MARGIN_S = 60.0
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -92,17 +107,89 @@ def plan_chunks(jobs: Sequence[Job], workers: int) -> list[list[Job]]:
             for part in _split(seeds, min(k, len(seeds)))]
 
 
+# ---------------------------------------------------------------- deadlines and failures
+def episode_deadline(horizon: int, step_timeout_s: float | None,
+                     episode_timeout_s: float | None) -> float | None:
+    """Seconds an episode of ``horizon`` steps may run before its worker counts as hung (None: no
+    limit): ``episode_timeout_s`` when given, else ``step_timeout_s`` × horizon plus
+    `STEP_MARGIN_S` × horizon + `EPISODE_MARGIN_S`, else no limit."""
+    if episode_timeout_s is not None:
+        return float(episode_timeout_s)
+    if step_timeout_s is None:
+        return None
+    return float(step_timeout_s) * horizon + STEP_MARGIN_S * horizon + EPISODE_MARGIN_S
+
+
+def failed_record(tid: str, seed: int, reason: str, error: str) -> dict[str, Any]:
+    """The record of an episode that has no env-side record (its worker died or hung)."""
+    from dexbench.evaluation.summary import SUCCESS_KEYS, SUMMARY_KEYS
+
+    metrics = {key: math.nan for key in SUMMARY_KEYS}
+    metrics.update({key: 0.0 for key in (*SUCCESS_KEYS, "success")})
+    return {"task_id": tid, "seed": int(seed), "steps": 0, "return": math.nan,
+            "wall_time_s": math.nan, "terminated_reason": reason, "metrics": metrics,
+            "error": error}
+
+
+def crash_record(tid: str, seed: int, why: str) -> dict[str, Any]:
+    return failed_record(tid, seed, "worker_crash",
+                         f"the worker process died ({why}) during this episode")
+
+
+def hung_record(tid: str, seed: int, seconds: float) -> dict[str, Any]:
+    return failed_record(tid, seed, "worker_hung",
+                         f"worker hung: no result for {seconds:g} s (killed)")
+
+
 # ---------------------------------------------------------------- the worker
-def _worker_main(wid: int, policy_spec: str, env_kwargs: dict[str, Any],
-                 step_timeout_s: float | None, jobs: Any, results: Any) -> None:
-    """A worker process: chunks from ``jobs`` until a None, records to ``results``."""
-    envs: dict[str, Any] = {}
-    try:
-        from dexbench.evaluation.runner import run_episode
+class EpisodeRunner:
+    """The worker side of both backends: the policy loaded from its spec, the last
+    `ENV_CACHE_SIZE` envs (one per task) and `run` for one episode."""
+
+    def __init__(self, policy_spec: str, env_kwargs: dict[str, Any],
+                 step_timeout_s: float | None) -> None:
         from dexbench.policies import load_policy
+
+        self.policy = load_policy(policy_spec)
+        self.env_kwargs = dict(env_kwargs)
+        self.step_timeout_s = step_timeout_s
+        self.envs: dict[str, Any] = {}
+
+    def prepare(self, tid: str) -> int:
+        """Build (or reuse) the env of ``tid``; its horizon (the episode's most steps)."""
         from dexbench.tasks.factory import make_env
 
-        policy = load_policy(policy_spec)
+        env = self.envs.pop(tid, None)
+        if env is None:
+            while len(self.envs) >= ENV_CACHE_SIZE:
+                self.envs.pop(next(iter(self.envs))).close()
+            env = make_env(tid, **self.env_kwargs)
+        self.envs[tid] = env  # most recently used last
+        return int(env.horizon)
+
+    def run(self, tid: str, seed: int) -> dict[str, Any]:
+        """One episode (the env is built first if `prepare` was not called)."""
+        from dexbench.evaluation.runner import run_episode
+
+        if tid not in self.envs:
+            self.prepare(tid)
+        return run_episode(self.envs[tid], self.policy, seed, self.step_timeout_s)
+
+    def close(self) -> None:
+        for env in self.envs.values():
+            try:
+                env.close()
+            except Exception:
+                pass
+        self.envs.clear()
+
+
+def _worker_main(wid: int, policy_spec: str, env_kwargs: dict[str, Any],
+                 step_timeout_s: float | None, jobs: Any, results: Any) -> None:
+    """A worker process: chunks from ``jobs`` until a None, messages to ``results``."""
+    runner: EpisodeRunner | None = None
+    try:
+        runner = EpisodeRunner(policy_spec, env_kwargs, step_timeout_s)
         results.put(("ready", wid))
         while True:
             item = jobs.get()
@@ -111,36 +198,18 @@ def _worker_main(wid: int, policy_spec: str, env_kwargs: dict[str, Any],
             chunk_id, chunk = item
             results.put(("begin", wid, chunk_id))
             for tid, seed in chunk:
-                env = envs.pop(tid, None)
-                if env is None:
-                    while len(envs) >= ENV_CACHE_SIZE:
-                        envs.pop(next(iter(envs))).close()
-                    env = make_env(tid, **env_kwargs)
-                envs[tid] = env  # most recently used last
-                results.put(("episode", wid, chunk_id,
-                             run_episode(env, policy, seed, step_timeout_s)))
+                horizon = runner.prepare(tid)
+                results.put(("running", wid, chunk_id, tid, seed, horizon))
+                results.put(("episode", wid, chunk_id, runner.run(tid, seed)))
             results.put(("end", wid, chunk_id))
     except BaseException as exc:  # everything goes to the parent, which decides
         results.put(("fatal", wid, f"{type(exc).__name__}: {exc}", traceback.format_exc()))
     finally:
-        for env in envs.values():
-            try:
-                env.close()
-            except Exception:
-                pass
+        if runner is not None:
+            runner.close()
         results.put(("exit", wid))
         results.close()
         results.join_thread()
-
-
-def _crash_record(tid: str, seed: int, exitcode: int | None) -> dict[str, Any]:
-    from dexbench.evaluation.summary import SUCCESS_KEYS, SUMMARY_KEYS
-
-    metrics = {key: math.nan for key in SUMMARY_KEYS}
-    metrics.update({key: 0.0 for key in (*SUCCESS_KEYS, "success")})
-    return {"task_id": tid, "seed": int(seed), "steps": 0, "return": math.nan,
-            "wall_time_s": math.nan, "terminated_reason": "worker_crash", "metrics": metrics,
-            "error": f"the worker process died (exit code {exitcode}) during this episode"}
 
 
 @contextmanager
@@ -161,8 +230,13 @@ def _single_threaded_children() -> Iterator[None]:
 
 # ---------------------------------------------------------------- the parent
 def run_parallel(jobs: Sequence[Job], policy_spec: str, env_kwargs: dict[str, Any], workers: int,
-                 step_timeout_s: float | None = None) -> Iterator[dict[str, Any]]:
-    """Run ``jobs`` in ``workers`` processes; yield each episode record as it finishes."""
+                 step_timeout_s: float | None = None,
+                 episode_timeout_s: float | None = None) -> Iterator[dict[str, Any]]:
+    """Run ``jobs`` in ``workers`` processes; yield each episode record as it finishes.
+
+    A worker silent for longer than `episode_deadline` during an episode is killed and that
+    episode recorded as ``worker_hung``.
+    """
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
@@ -175,6 +249,8 @@ def run_parallel(jobs: Sequence[Job], policy_spec: str, env_kwargs: dict[str, An
         job_q.put((cid, chunk))
     procs: dict[int, Any] = {}
     current: dict[int, int | None] = {}  # worker -> chunk it runs
+    running: dict[int, tuple[Job, float | None, float]] = {}  # worker -> (episode, limit, t0)
+    hung: dict[int, float] = {}  # workers killed as hung -> the limit they overran
     exited: set[int] = set()
     next_cid = len(chunks)
     restarts = 0
@@ -198,7 +274,11 @@ def run_parallel(jobs: Sequence[Job], policy_spec: str, env_kwargs: dict[str, An
             ready.add(wid)
         elif kind == "begin":
             current[wid] = msg[2]
+        elif kind == "running":
+            limit = episode_deadline(msg[5], step_timeout_s, episode_timeout_s)
+            running[wid] = ((msg[3], int(msg[4])), limit, time.monotonic())
         elif kind == "episode":
+            running.pop(wid, None)
             rec = msg[3]
             key = (rec["task_id"], int(rec["seed"]))
             chunk = pending.get(msg[2], [])
@@ -217,6 +297,16 @@ def run_parallel(jobs: Sequence[Job], policy_spec: str, env_kwargs: dict[str, An
             exited.add(wid)
         return None
 
+    def watchdog() -> None:
+        """Kill the workers that overran their episode's deadline (they are then dead)."""
+        now = time.monotonic()
+        for wid, (_, limit, t0) in list(running.items()):
+            p = procs[wid]
+            if limit is not None and now - t0 > limit and wid not in hung and p.is_alive():
+                hung[wid] = limit
+                p.kill()  # SIGKILL: a worker stuck in native code or blocking signals ignores less
+                p.join(timeout=5)
+
     try:
         for wid in range(n_workers):
             start(wid)
@@ -233,6 +323,7 @@ def run_parallel(jobs: Sequence[Job], policy_spec: str, env_kwargs: dict[str, An
                 if time.monotonic() - last_check < 1.0:
                     continue
             last_check = time.monotonic()
+            watchdog()
             dead = [w for w, p in procs.items() if w not in exited and not p.is_alive()]
             if not dead:
                 continue
@@ -247,29 +338,38 @@ def run_parallel(jobs: Sequence[Job], policy_spec: str, env_kwargs: dict[str, An
             for wid in dead:
                 if wid in exited:
                     continue
-                exited.add(wid)  # died without a goodbye: a crash (segfault, OOM kill)
+                exited.add(wid)  # died without a goodbye: a crash (segfault, OOM kill) or killed
                 code = procs[wid].exitcode
-                if wid not in ready:
+                if wid not in ready and wid not in hung:
                     raise WorkerError(
                         f"worker process {wid} exited (code {code}) while starting: if "
                         "evaluate(workers>1) runs from a script, guard the call with `if __name__ "
                         "== '__main__':` (spawned workers import the main module)")
                 cid = current.get(wid)
+                episode = running.pop(wid, None)
                 if cid is not None and pending.get(cid):
-                    tid, seed = pending[cid].pop(0)
-                    if (tid, seed) not in seen:
-                        seen.add((tid, seed))
-                        remaining -= 1
-                        yield _crash_record(tid, seed, code)
+                    key: Job | None = None
+                    if episode is not None and episode[0] in pending[cid]:
+                        key = episode[0]  # the episode it was running
+                    elif wid not in hung:
+                        key = pending[cid][0]  # died between episodes (building an env)
+                    if key is not None:  # (a hung worker whose result came after all: none)
+                        pending[cid].remove(key)
+                        if key not in seen:
+                            seen.add(key)
+                            remaining -= 1
+                            yield (hung_record(*key, hung[wid]) if wid in hung
+                                   else crash_record(*key, f"exit code {code}"))
                     if pending[cid]:
                         pending[next_cid] = pending.pop(cid)
                         job_q.put((next_cid, pending[next_cid]))
                         next_cid += 1
                 if remaining:
-                    restarts += 1
-                    if restarts > MAX_RESTARTS:
-                        raise WorkerError(f"{restarts} worker processes died (last exit code "
-                                          f"{code}): run with workers=1 to see why")
+                    if wid not in hung:
+                        restarts += 1
+                        if restarts > MAX_RESTARTS:
+                            raise WorkerError(f"{restarts} worker processes died (last exit code "
+                                              f"{code}): run with workers=1 to see why")
                     start(max(procs) + 1)
     finally:
         for _ in procs:

@@ -7,7 +7,8 @@ With ``step_timeout_s``, a ``policy.act`` call slower than that fails its episod
 (reason ``policy_timeout``).
 
 Episodes are independent (``env.reset(seed=...)`` and ``policy.reset(task_info)`` every time), so
-`evaluate` may run them in worker processes (``workers``: `dexbench.evaluation.parallel`), store
+`evaluate` may run them in worker processes (``workers``: `dexbench.evaluation.parallel`) or on
+Ray actors (``backend="ray"``: `dexbench.evaluation.ray_backend`), store
 each one as it finishes (``store``: `dexbench.evaluation.store`) and skip the stored ones when
 resumed; the records come back in the canonical (task, seed) order whatever ran where.
 """
@@ -323,6 +324,9 @@ def evaluate(
     workers: int = 1,
     step_timeout_s: float | None = None,
     suite: Any = None,
+    backend: str = "local",
+    episode_timeout_s: float | None = None,
+    ray_address: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``policy_spec`` on ``task_ids``: ``{"config", "episodes", "summary"}`` (plus
     ``"run_id"`` and ``"store"`` with a store).
@@ -339,6 +343,16 @@ def evaluate(
     (`dexbench.evaluation.parallel`); the records are the same as with one. ``step_timeout_s``: a
     ``policy.act`` call slower than this fails its episode (``policy_timeout``). ``suite``: the
     `dexbench.suites.Suite` (or ``{"name", "version"}``) the tasks come from, recorded with the run.
+
+    ``backend``: ``"local"`` (this process, or ``workers`` processes) or ``"ray"`` (``workers``
+    Ray actors: on the cluster at ``ray_address`` / ``RAY_ADDRESS``, else a local instance; the
+    same records). ``episode_timeout_s``: the deadline after which a silent worker counts as hung,
+    is killed and its episode fails (``worker_hung``); by default ``step_timeout_s`` × the task's
+    horizon plus a margin, or none without ``step_timeout_s`` (`dexbench.evaluation.parallel.
+    episode_deadline`). Only a separate worker can be killed: with ``workers=1``, an
+    ``episode_timeout_s`` runs the episodes in one worker process. Neither ``backend`` nor
+    ``episode_timeout_s`` changes a completed episode's record, so neither is part of the run
+    config that ``resume`` matches (both are in the result's ``config``).
     """
     from dexbench import __version__
     from dexbench.evaluation.store import ResultsStore, policy_hash
@@ -355,6 +369,14 @@ def evaluate(
         raise ValueError(f"step_timeout_s={step_timeout_s}: give a positive number of seconds")
     if resume and store is None:
         raise ValueError("resume=True needs a store (the results file to resume)")
+    if backend not in ("local", "ray"):
+        raise ValueError(f"backend={backend!r}: use 'local' or 'ray'")
+    if episode_timeout_s is not None and not episode_timeout_s > 0:
+        raise ValueError(f"episode_timeout_s={episode_timeout_s}: give a positive number of seconds")
+    if backend == "ray":
+        from dexbench.evaluation.ray_backend import import_ray
+
+        import_ray()  # before any work: a missing extra is a one-line error
     ids = normalise_task_ids(task_ids)
     if not ids:
         raise UnknownTaskError("no tasks to evaluate: pass at least one task id")
@@ -364,7 +386,8 @@ def evaluate(
         suite = {"name": suite.name, "version": int(suite.version)}
     config = {"tasks": ids, "policy": policy_spec, "episodes": episodes, "seed": seed,
               "env_kwargs": kwargs, "dexbench_version": __version__, "suite": suite,
-              "policy_hash": policy_hash(policy_spec), "step_timeout_s": step_timeout_s}
+              "policy_hash": policy_hash(policy_spec), "step_timeout_s": step_timeout_s,
+              "episode_timeout_s": episode_timeout_s, "backend": backend}
     jobs = [(tid, seed + i) for tid in ids for i in range(episodes)]
     results: dict[tuple[str, int], dict[str, Any]] = {}
     db = ResultsStore(store) if store is not None else None
@@ -387,10 +410,17 @@ def evaluate(
             if progress is not None:
                 progress(rec)
 
-        if int(workers) > 1 and len(pending) > 1:
+        if backend == "ray" and pending:
+            from dexbench.evaluation.ray_backend import run_ray
+
+            for rec in run_ray(pending, policy_spec, kwargs, int(workers), step_timeout_s,
+                               episode_timeout_s, ray_address):
+                finished(rec)
+        elif (int(workers) > 1 and len(pending) > 1) or (episode_timeout_s is not None and pending):
             from dexbench.evaluation.parallel import run_parallel
 
-            for rec in run_parallel(pending, policy_spec, kwargs, int(workers), step_timeout_s):
+            for rec in run_parallel(pending, policy_spec, kwargs, int(workers), step_timeout_s,
+                                    episode_timeout_s):
                 finished(rec)
         else:
             _run_sequential(pending, policy, kwargs, step_timeout_s, finished)
