@@ -17,7 +17,7 @@ from typing import Any
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dexbench", description="DexBench: dexterous-hand benchmark")
     sub = p.add_subparsers(dest="command", required=True,
-                           metavar="{list,info,evaluate,report,ablate,leaderboard,data}")
+                           metavar="{list,info,evaluate,report,certify,ablate,leaderboard,data}")
 
     ls = sub.add_parser("list", help="print task ids, one per line")
     ls.add_argument("--family", help="e.g. Relocate")
@@ -61,7 +61,8 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--split", metavar="S", default=None,
                     help="a split of the suite (e.g. seen_subjects, unseen_objects)")
     ev.add_argument("--policy", required=True, metavar="SPEC",
-                    help="zero, random, replay, reference (oracle), package.module:attr or file.py:attr")
+                    help="zero, random, replay, reference (teleports objects), oracle (privileged MPPI), "
+                         "package.module:attr or file.py:attr")
     ev.add_argument("--episodes", type=_positive_int, default=None, metavar="N",
                     help="episodes per task (default: the suite's, else 1)")
     ev.add_argument("--seed", type=int, default=None, metavar="S",
@@ -88,6 +89,26 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--ray-address", metavar="ADDR", default=None,
                     help="with --backend ray: the cluster to join (default RAY_ADDRESS, else a local "
                          "instance with --workers CPUs)")
+
+    cert = sub.add_parser("certify", help="run the privileged oracle; certify solvable tasks")
+    certw = cert.add_mutually_exclusive_group(required=True)
+    certw.add_argument("--suite", metavar="NAME", help="a suite's Relocate/Track tasks")
+    certw.add_argument("--tasks", nargs="+", metavar="ID", help="task ids")
+    cert.add_argument("--split", metavar="S", default=None, help="a split of the suite")
+    cert.add_argument("--attempts", type=_positive_int, default=3,
+                      help="oracle runs (seeds) per task until one succeeds (default 3)")
+    cert.add_argument("--workers", type=_positive_int, default=1, metavar="N",
+                      help="tasks in N processes (each oracle uses every core; default 1)")
+    cert.add_argument("--out", type=Path, default=None,
+                      help="run folder (default <cache>/certify/<suite or 'tasks'>)")
+    cert.add_argument("--fresh", action="store_true",
+                      help="start over instead of resuming the run folder's log")
+    cert.add_argument("--publish", metavar="FILE", type=Path, default=None,
+                      help="also write the derived numbers here, e.g. "
+                           "dexbench/certificates/<suite>.json (committed; read by `dexbench info`)")
+    cert.add_argument("--samples", type=_positive_int, default=None, help="oracle rollouts per step")
+    cert.add_argument("--horizon", type=_positive_int, default=None,
+                      help="oracle planning horizon (control steps)")
 
     rep = sub.add_parser("report", help="print the Markdown summary of a results file")
     rep.add_argument("results", type=Path, metavar="RESULTS",
@@ -163,12 +184,61 @@ def _cmd_info(args: argparse.Namespace) -> int:
             ("observation size", str(env.observation_space.shape[0])),
             ("success", env.family.success_text),
             ("default reward", env.family.default_reward),
+            ("certified", _certificate_text(str(tid))),
         ]
     finally:
         env.close()
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
         print(f"{key:<{width}}  {value}")
+    return 0
+
+
+def _certificate_text(task_id: str) -> str:
+    from dexbench.certify import certificate_for
+
+    cert = certificate_for(task_id)
+    if cert is None:
+        return "no (no published certificate lists this task: `dexbench certify --tasks ID`)"
+    m = cert.get("metrics", {})
+    margin = ", ".join(f"{k} {m[k]:.2f}" for k in ("E_o_cm", "SR_o", "max_lift_cm") if k in m)
+    verdict = "yes" if cert["certified"] else "NO: the oracle failed"
+    assets = "/".join(cert.get("object_asset") or ["?"])
+    return (f"{verdict} — privileged oracle, seed {cert.get('seed')}, {cert['attempts']} "
+            f"attempt(s), {cert['wall_time_s']:.0f} s; {margin}; {assets} object mesh "
+            f"({cert['published_in']})")
+
+
+def _cmd_certify(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from dexbench import paths
+    from dexbench.certify import CERTIFIABLE, certify, publish
+    from dexbench.evaluation import ConsoleProgress
+    from dexbench.policies.oracle import OracleSettings
+    from dexbench.task_id import parse_task_id
+
+    if args.suite:
+        from dexbench.suites import check_available, load_suite
+
+        suite = load_suite(args.suite)
+        task_ids = [t for t in suite.split(args.split) if parse_task_id(t).family in CERTIFIABLE]
+        check_available(suite, tuple(task_ids))
+        name = suite.name if args.split is None else f"{suite.name}-{args.split}"
+    else:
+        task_ids, name = list(args.tasks), "tasks"
+    settings = OracleSettings()
+    if args.samples:
+        settings = replace(settings, samples=args.samples)
+    if args.horizon:
+        settings = replace(settings, horizon=args.horizon)
+    out = args.out or paths.cache_dir() / "certify" / name
+    certs = certify(task_ids, out, attempts=args.attempts, settings=settings, workers=args.workers,
+                    resume=not args.fresh, progress=ConsoleProgress())
+    ok = sum(c["certified"] for c in certs.values())
+    print(f"certified {ok} of {len(certs)} tasks; log: {out / 'certificates.jsonl'}")
+    if args.publish:
+        print(f"wrote {publish(name, certs.values(), args.publish)}")
     return 0
 
 
@@ -369,7 +439,7 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"list": _cmd_list, "info": _cmd_info, "evaluate": _cmd_evaluate, "data": _cmd_data,
-            "ablate": _cmd_ablate, "report": _cmd_report,
+            "ablate": _cmd_ablate, "report": _cmd_report, "certify": _cmd_certify,
             "leaderboard": _cmd_leaderboard}
 
 

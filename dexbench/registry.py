@@ -52,7 +52,7 @@ GRASP_SOURCES = ("builtin", "dexycb", "dexycb_raw")
 
 #: One rule per family, in registration order.
 RULES: dict[str, FamilyRule] = {
-    "Relocate": FamilyRule(sources=("builtin", "builtin_carry", "dexycb", "dexycb_raw")),
+    "Relocate": FamilyRule(sources=("builtin", "builtin_carry", "dexycb", "dexycb_raw", "certified")),
     "Track": FamilyRule(),
     "Grasp": FamilyRule(sources=GRASP_SOURCES),
     "Pour": FamilyRule(objects=POUR_OBJECTS, sources=GRASP_SOURCES),

@@ -167,7 +167,10 @@ def run_episode(env: Any, policy: Any, seed: int,
     metrics: dict[str, float] | None = None
     try:
         if callable(getattr(policy, "reset", None)):
-            policy.reset(task_info(env, seed))
+            info = task_info(env, seed)
+            if getattr(policy, "privileged", False):  # e.g. the oracle: it plans on the physics
+                info["env"] = env
+            policy.reset(info)
     except Exception as exc:
         error, reason = f"policy.reset raised {type(exc).__name__}: {exc}", "policy_error"
     with StepDeadline(step_timeout_s) as deadline:

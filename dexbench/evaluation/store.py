@@ -94,7 +94,10 @@ def policy_hash(spec: str) -> str:
         return "sha256:" + _sha256(spec.encode())
     if spec in BASELINES:
         cls = BASELINES[spec]
-        return "sha256:" + _sha256(f"{cls.__module__}.{cls.__qualname__}".encode())
+        key = f"{cls.__module__}.{cls.__qualname__}".encode()
+        if getattr(cls, "privileged", False):  # a planner's behaviour is its source
+            key += Path(importlib.util.find_spec(cls.__module__).origin).read_bytes()
+        return "sha256:" + _sha256(key)
     target = spec.rsplit(":", 1)[0] if ":" in spec else spec
     if target.endswith(".py") or "/" in target:
         path = Path(target).expanduser()

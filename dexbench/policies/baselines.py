@@ -104,5 +104,11 @@ class ReferenceOracle(ReplayPolicy):
     env_kwargs = {"teleport_object": True}
 
 
+def _oracle() -> type:
+    from dexbench.policies.oracle import OraclePolicy
+
+    return OraclePolicy
+
+
 BASELINES: dict[str, type] = {"zero": ZeroPolicy, "random": RandomPolicy, "replay": ReplayPolicy,
-                              "reference": ReferenceOracle}
+                              "reference": ReferenceOracle, "oracle": _oracle()}

@@ -80,7 +80,9 @@ def _imported() -> list[ReferenceEntry]:
 def write_index(folder: Path, rows: list[dict]) -> Path:
     """Write ``folder/index.json`` listing imported references (file, object, name, source)."""
     path = folder / INDEX_FILE
-    path.write_text(json.dumps({"format_version": 1, "references": rows}, indent=1) + "\n")
+    tmp = path.with_name(f".{INDEX_FILE}.tmp")
+    tmp.write_text(json.dumps({"format_version": 1, "references": rows}, indent=1) + "\n")
+    tmp.replace(path)  # readers never see a half-written index
     return path
 
 

@@ -4,8 +4,9 @@ Frames and units: positions in metres in the world frame (z up, table top z = 0)
 MuJoCo order (w, x, y, z), time in seconds, one frame per control step (``fps``, 40 Hz default).
 
 On disk a reference is one ``.npz`` written without pickle: strings as numpy unicode arrays,
-``meta`` as a JSON string, per-hand robot arrays as ``robot_qpos/<hand>`` and
-``robot_keypoints/<hand>``, optional contacts as ``contacts_frame``, ``contacts_object``,
+``meta`` as a JSON string, per-hand robot arrays as ``robot_qpos/<hand>``,
+``robot_keypoints/<hand>`` and optionally ``robot_ctrl/<hand>``; optional contacts as
+``contacts_frame``, ``contacts_object``,
 ``contacts_point`` and ``contacts_normal``, an optional strictly increasing ``times`` array.
 """
 
@@ -69,6 +70,10 @@ class Reference:
     human_keypoints: np.ndarray = field(default_factory=_empty_keypoints)
     robot_qpos: dict[str, np.ndarray] = field(default_factory=dict)
     robot_keypoints: dict[str, np.ndarray] = field(default_factory=dict)
+    #: optional (T, nu) actuator controls (the model's units, action order) that produced this
+    #: motion in DexBench's physics: frame k + 1 is the control held during step k, frame 0 the
+    #: start hold. Certified references carry them; replay then commands exactly these.
+    robot_ctrl: dict[str, np.ndarray] = field(default_factory=dict)
     pregrasp_step: int = 0
     meta: dict[str, Any] = field(default_factory=dict)
     format_version: int = FORMAT_VERSION
@@ -93,6 +98,8 @@ class Reference:
                            for k, v in self.robot_qpos.items()}
         self.robot_keypoints = {str(k): np.asarray(v, dtype=np.float64)
                                 for k, v in self.robot_keypoints.items()}
+        self.robot_ctrl = {str(k): np.asarray(v, dtype=np.float64)
+                           for k, v in self.robot_ctrl.items()}
         self.meta = dict(self.meta)
         if self.contacts is not None:
             self.contacts = {str(k): np.asarray(v) for k, v in self.contacts.items()}
@@ -223,6 +230,15 @@ class Reference:
                      "store palm + fingertip positions per frame")
             if np.isinf(kpr).any():
                 fail(fld, "has inf", "use NaN for unknown keypoints")
+        for hand, u in self.robot_ctrl.items():
+            fld = f"robot_ctrl/{hand}"
+            if not _HAND_NAME.match(hand):
+                fail(fld, "has a hand name outside [A-Za-z0-9_]", "rename the hand, e.g. 'adroit'")
+            if u.ndim != 2 or u.shape[0] != T or u.shape[1] < 1:
+                fail(fld, f"has shape {u.shape}, expected (T, nu) with T={T}",
+                     "store one control vector per frame")
+            if not np.isfinite(u).all():
+                fail(fld, "has NaN/inf", "re-certify the reference or drop this hand's entry")
 
         p = self.pregrasp_step
         if isinstance(p, bool) or not isinstance(p, (int, np.integer)):
@@ -293,6 +309,7 @@ class Reference:
             human_keypoints=self.human_keypoints.copy(),
             robot_qpos={k: v.copy() for k, v in self.robot_qpos.items()},
             robot_keypoints={k: v.copy() for k, v in self.robot_keypoints.items()},
+            robot_ctrl={k: v.copy() for k, v in self.robot_ctrl.items()},
             meta=json.loads(json.dumps(self.meta)),
             contacts=None if self.contacts is None
             else {k: v.copy() for k, v in self.contacts.items()},
@@ -330,6 +347,7 @@ class Reference:
         out.human_keypoints = out.human_keypoints[a:b]
         out.robot_qpos = {k: v[a:b] for k, v in out.robot_qpos.items()}
         out.robot_keypoints = {k: v[a:b] for k, v in out.robot_keypoints.items()}
+        out.robot_ctrl = {k: v[a:b] for k, v in out.robot_ctrl.items()}
         out.pregrasp_step = int(min(max(int(self.pregrasp_step) - a, 0), b - a - 1))
         if out.frame_times is not None:
             out.frame_times = out.frame_times[a:b]
@@ -368,6 +386,7 @@ class Reference:
             and same(self.human_keypoints, other.human_keypoints)
             and same_dict(self.robot_qpos, other.robot_qpos)
             and same_dict(self.robot_keypoints, other.robot_keypoints)
+            and same_dict(self.robot_ctrl, other.robot_ctrl)
             and int(self.pregrasp_step) == int(other.pregrasp_step)
             and self.meta == other.meta
             and int(self.format_version) == int(other.format_version)
@@ -395,6 +414,8 @@ class Reference:
             arrays[f"robot_qpos/{hand}"] = q
         for hand, kp in self.robot_keypoints.items():
             arrays[f"robot_keypoints/{hand}"] = kp
+        for hand, u in self.robot_ctrl.items():
+            arrays[f"robot_ctrl/{hand}"] = u
         if self.contacts is not None:
             for key in CONTACT_KEYS:
                 arrays[f"contacts_{key}"] = np.asarray(self.contacts[key])
@@ -467,12 +488,15 @@ class Reference:
 
         robot_qpos: dict[str, np.ndarray] = {}
         robot_keypoints: dict[str, np.ndarray] = {}
+        robot_ctrl: dict[str, np.ndarray] = {}
         for key in data:
             prefix, _, hand = key.partition("/")
             if prefix == "robot_qpos" and hand:
                 robot_qpos[hand] = numeric(key)
             elif prefix == "robot_keypoints" and hand:
                 robot_keypoints[hand] = numeric(key)
+            elif prefix == "robot_ctrl" and hand:
+                robot_ctrl[hand] = numeric(key)
         contacts = None
         present = [k for k in CONTACT_KEYS if f"contacts_{k}" in data]
         if present:
@@ -491,6 +515,7 @@ class Reference:
             human_keypoints=numeric("human_keypoints"),
             robot_qpos=robot_qpos,
             robot_keypoints=robot_keypoints,
+            robot_ctrl=robot_ctrl,
             pregrasp_step=int(scalar("pregrasp_step", "iu")),
             meta=meta,
             format_version=int(scalar("format_version", "iu")),
@@ -584,6 +609,7 @@ def resample(ref: Reference, fps_out: float) -> Reference:
     out.human_keypoints = _lerp(ref.human_keypoints, i, w)
     out.robot_qpos = {k: _lerp(v, i, w) for k, v in ref.robot_qpos.items()}
     out.robot_keypoints = {k: _lerp(v, i, w) for k, v in ref.robot_keypoints.items()}
+    out.robot_ctrl = {}  # controls belong to their own physics steps: they do not resample
     quats = np.empty((n_out, ref.K, 4))
     t_clip = np.clip(t_out, t_in[0], t_in[-1])
     for k in range(ref.K):

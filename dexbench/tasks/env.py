@@ -169,6 +169,13 @@ class DexEnv(gym.Env):
         qdot = np.gradient(q, axis=0) / self.control_dt if len(q) > 1 else np.zeros_like(q)
         qdot[frames == frames[-1]] = 0.0
         self.ref_targets = amap.targets(q, qdot)  # (N, nu)
+        ctrl = ref.robot_ctrl.get(self.hand.name)
+        if ctrl is not None:  # a certified reference: the exact controls that produced it
+            if ctrl.shape[1] != len(lo):
+                raise ReferenceFormatError(
+                    f"{self.task_id}: robot_ctrl/{self.hand.name} has {ctrl.shape[1]} controls, "
+                    f"the model has {len(lo)}: re-certify the reference for this hand model")
+            self.ref_targets = ctrl[frames].copy()
         #: Normalised actions that command the reference targets (absolute mode): replay.
         self.reference_actions = ((self.ref_targets - self._ctrl_mid) / self._ctrl_half).astype(
             np.float32

@@ -1,0 +1,316 @@
+"""Feasibility certificates: the privileged oracle solves a task, and its motion becomes a
+``certified`` reference.
+
+`certify` runs `OraclePolicy` on each task, up to ``attempts`` times with seeds ``seed``,
+``seed + 1``, … until the task's own success metric (``Family.success_key``) is 1. Per task it
+records success, every metric of the successful (else the best) attempt, the seeds tried, the
+planner settings, the wall time, and — for a success — the achieved trajectory, saved as a
+reference of source ``certified`` (see below).
+
+Files (``out`` defaults to ``<cache>/certify/<name>``):
+
+- ``out/certificates.jsonl``: one JSON line per finished task, appended and flushed as each task
+  ends, so a killed run resumes (``resume=True``) without redoing finished tasks;
+- ``<cache>/imported/certified/<object>__<reference>_certified.npz`` and that folder's
+  ``index.json``: the certified references. They register like any imported reference:
+  ``DexBench/Relocate-mustard-s01_20200709_143211_certified-v0``.
+
+A certified reference is the oracle's episode: object poses and robot joints, keypoints and the
+exact actuator controls (``robot_ctrl``) at every control step. Frame 0 keeps the original
+placement (the reset settles the object from it exactly as in the original task), so the
+certified task starts from the same state, and `replay` — which commands ``robot_ctrl`` — re-runs
+the same physics bit for bit.
+
+`publish` writes the derived numbers (no trajectories) to ``dexbench/certificates/<name>.json``,
+which is committed; `certificate_for` looks a task up there for the task card.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dexbench import paths
+from dexbench.policies.oracle import OraclePolicy, OracleSettings
+from dexbench.task_id import parse_task_id
+
+CERTIFIED = "certified"
+SUFFIX = "_certified"
+CERTIFICATE_DIR = Path(__file__).parent / "certificates"
+LOG_NAME = "certificates.jsonl"
+FORMAT_VERSION = 1
+#: Families whose success a certificate can check and whose tasks certified references feed.
+CERTIFIABLE = ("Relocate", "Track")
+
+
+def certified_dir() -> Path:
+    """Where certified references live (an imported-references folder)."""
+    return paths.cache_dir() / "imported" / CERTIFIED
+
+
+def certified_task_id(task_id: str) -> str:
+    """The id of the task built on ``task_id``'s certified reference."""
+    tid = parse_task_id(task_id)
+    return str(tid.__class__(tid.family, tid.object, tid.reference + SUFFIX, tid.hand, tid.version))
+
+
+# ---------------------------------------------------------------- one task
+class _Recorder:
+    """Wraps the oracle for `run_episode` and keeps the robot joints and the controls it
+    commanded at every control step (read from the env the oracle plans on)."""
+
+    privileged = True
+
+    def __init__(self, policy: OraclePolicy) -> None:
+        self.policy = policy
+        self.qpos: list[np.ndarray] = []
+        self.ctrl: list[np.ndarray] = []
+
+    def reset(self, info: dict[str, Any]) -> None:
+        self.env = info["env"]
+        self.policy.reset(info)
+
+    def _keep(self) -> None:
+        env = self.env
+        self.qpos.append(env.data.qpos[env.index.robot_qpos].copy())
+        self.ctrl.append(env.data.ctrl[env.index.actuators].copy())
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        self._keep()  # the state this action starts from (and the control that led to it)
+        return self.policy.act(obs)
+
+    def trajectory(self) -> dict[str, np.ndarray]:
+        self._keep()  # the final state
+        return {"qpos": np.asarray(self.qpos), "ctrl": np.asarray(self.ctrl)}
+
+
+def _episode(env: Any, policy: OraclePolicy, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One oracle episode through the evaluator's own `run_episode` (so the record is the one
+    ``dexbench evaluate --policy oracle`` gives), plus the trajectory arrays."""
+    from dexbench.evaluation.runner import run_episode
+
+    recorder = _Recorder(policy)
+    record = run_episode(env, recorder, seed)
+    if record["error"] is not None:
+        raise RuntimeError(record["error"])
+    return record, recorder.trajectory()
+
+
+def _certified_reference(env: Any, trajectory: dict[str, Any], meta: dict[str, Any]):
+    from dexbench.references.reference import Reference
+
+    rec = env.episode_record()
+    ref = env.reference
+    object_pos = rec.object_pos.copy()
+    object_quat = rec.object_quat.copy()
+    object_pos[0], object_quat[0] = ref.object_pos[0], ref.object_quat[0]  # the placement
+    hand = env.hand.name
+    return Reference(
+        object_ids=ref.object_ids, object_pos=object_pos, object_quat=object_quat, fps=ref.fps,
+        robot_qpos={hand: trajectory["qpos"]}, robot_keypoints={hand: rec.keypoints.copy()},
+        robot_ctrl={hand: trajectory["ctrl"]}, pregrasp_step=int(ref.pregrasp_step), meta=meta,
+    )
+
+
+def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | None = None,
+                 save: bool = True, index: bool = True) -> dict[str, Any]:
+    """Certify one task (see the module docstring). Never raises for a task's own failure: the
+    certificate then has ``certified: False`` and ``error``. ``save`` writes the certified
+    reference; ``index`` also rewrites the folder's index (one writer at a time)."""
+    import gymnasium as gym
+
+    import dexbench.registry  # noqa: F401 - registers the ids
+
+    settings = settings or OracleSettings()
+    t0 = time.perf_counter()
+    cert: dict[str, Any] = {"task_id": task_id, "certified": False, "attempts": [],
+                            "settings": settings.to_dict(), "error": None}
+    try:
+        tid = parse_task_id(task_id)
+        if tid.family not in CERTIFIABLE:
+            raise ValueError(f"{task_id}: certificates cover {', '.join(CERTIFIABLE)} tasks")
+        env = gym.make(task_id).unwrapped
+        cert["object_asset"] = [o.source for o in env.task.objects]
+        best = None
+        for a in range(attempts):
+            seed = settings.seed + a
+            policy = OraclePolicy(settings, seed=seed)
+            record, trajectory = _episode(env, policy, seed=0)
+            if a == 0:  # = `dexbench evaluate --policy oracle`'s episode (seed 0)
+                cert["first_record"] = record
+            cert["attempts"].append({"seed": seed, "success": record["metrics"]["success"],
+                                     "wall_time_s": record["wall_time_s"],
+                                     "terminated_reason": record["terminated_reason"]})
+            score = (record["metrics"]["success"], -record["metrics"].get("E_o_cm", math.inf))
+            if best is None or score > best[0]:
+                best = (score, record, trajectory, seed)
+            if record["metrics"]["success"] == 1.0:
+                break
+        _, record, trajectory, seed = best
+        cert.update(certified=record["metrics"]["success"] == 1.0, seed=seed,
+                    metrics=record["metrics"], steps=record["steps"])
+        if cert["certified"] and save:
+            meta = {"source": CERTIFIED, "certified_from": task_id, "oracle_seed": seed,
+                    "oracle_settings": settings.to_dict(), "object_asset": cert["object_asset"]}
+            cert["reference"] = str(save_certified(env, trajectory, meta))
+            cert["certified_task_id"] = certified_task_id(task_id)
+            if index:
+                index_certified()
+        env.close()
+    except Exception as exc:  # noqa: BLE001 - a broken task is a failed certificate, not a crash
+        cert["error"] = f"{type(exc).__name__}: {exc}"
+    cert["wall_time_s"] = time.perf_counter() - t0
+    return cert
+
+
+def save_certified(env: Any, trajectory: dict[str, Any], meta: dict[str, Any]) -> Path:
+    """Write the certified reference of ``env``'s finished episode (`index_certified` lists it)."""
+    tid = parse_task_id(env.task_id)
+    name = f"{tid.object}__{tid.reference}{SUFFIX}.npz"
+    return _certified_reference(env, trajectory, meta).save(certified_dir() / name)
+
+
+def index_certified() -> Path:
+    """Rewrite the certified folder's ``index.json`` from the references in it."""
+    from dexbench.references.catalogue import write_index
+
+    folder = certified_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for p in sorted(folder.glob(f"*__*{SUFFIX}.npz")):
+        obj, name = p.stem.split("__", 1)
+        rows.append({"file": p.name, "object": obj, "name": name, "source": CERTIFIED})
+    return write_index(folder, rows)
+
+
+# ---------------------------------------------------------------- many tasks
+def read_log(path: Path) -> dict[str, dict[str, Any]]:
+    """Finished certificates in a ``certificates.jsonl`` (a torn last line is ignored)."""
+    out: dict[str, dict[str, Any]] = {}
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                cert = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            out[cert["task_id"]] = cert
+    return out
+
+
+def _worker(args: tuple) -> dict[str, Any]:
+    task_id, attempts, settings = args
+    return certify_task(task_id, attempts, OracleSettings(**settings), index=False)
+
+
+def certify(task_ids: Sequence[str], out: Path, attempts: int = 3,
+            settings: OracleSettings | None = None, workers: int = 1, resume: bool = True,
+            progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, dict[str, Any]]:
+    """Certify ``task_ids``, appending each certificate to ``out/certificates.jsonl`` as it ends.
+
+    With ``resume`` the tasks already in the log are skipped; otherwise the log starts afresh.
+    ``workers`` > 1 runs tasks in spawned processes; each oracle still uses every core for its
+    rollouts (``settings.threads``), so on 2 cores ``workers=1`` is fastest.
+    """
+    settings = settings or OracleSettings()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / LOG_NAME
+    if not resume and log.exists():
+        log.unlink()
+    done = read_log(log)
+    todo = [t for t in dict.fromkeys(task_ids) if t not in done]
+    if callable(getattr(progress, "begin", None)):
+        progress.begin(len(done) + len(todo), [_as_record(done[t]) for t in done if t in task_ids])
+
+    def finished(cert: dict[str, Any]) -> None:
+        with open(log, "a") as f:
+            f.write(json.dumps(_jsonable(cert), sort_keys=True) + "\n")
+            f.flush()
+        done[cert["task_id"]] = cert
+        if cert.get("reference"):
+            index_certified()
+        if progress is not None:
+            progress(_as_record(cert))
+
+    jobs = [(t, attempts, settings.to_dict()) for t in todo]
+    if workers <= 1:
+        for job in jobs:
+            finished(_worker(job))
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+            for fut in as_completed([pool.submit(_worker, job) for job in jobs]):
+                finished(fut.result())
+    if callable(getattr(progress, "end", None)):
+        progress.end()
+    return {t: done[t] for t in task_ids if t in done}
+
+
+def _as_record(cert: dict[str, Any]) -> dict[str, Any]:
+    """A certificate in the shape `ConsoleProgress` prints."""
+    metrics = dict(cert.get("metrics") or {})
+    metrics["success"] = 1.0 if cert.get("certified") else 0.0
+    return {"task_id": cert["task_id"], "seed": cert.get("seed", 0), "steps": cert.get("steps", 0),
+            "terminated_reason": f"{len(cert.get('attempts', []))} attempt(s), "
+                                 f"{cert.get('wall_time_s', 0.0):.0f} s",
+            "metrics": metrics, "error": cert.get("error")}
+
+
+def _jsonable(obj: Any) -> Any:
+    from dexbench.evaluation.runner import to_jsonable
+
+    return to_jsonable(obj)
+
+
+# ---------------------------------------------------------------- committed summaries
+SUMMARY_METRICS = ("success", "SR10", "SR3", "E_o_cm", "E_h_cm", "SR_o", "SR_h", "max_lift_cm")
+
+
+def publish(name: str, certificates: Iterable[dict[str, Any]], path: Path | None = None) -> Path:
+    """Write ``path`` (default ``CERTIFICATE_DIR/<name>.json``): per task, derived numbers only
+    (no trajectories)."""
+    tasks = {}
+    settings = None
+    for cert in certificates:
+        metrics = cert.get("metrics") or {}
+        settings = settings or cert.get("settings")
+        tasks[cert["task_id"]] = {
+            "certified": bool(cert.get("certified")),
+            "seed": cert.get("seed"),
+            "attempts": len(cert.get("attempts", [])),
+            "wall_time_s": round(float(cert.get("wall_time_s", math.nan)), 1),
+            "object_asset": cert.get("object_asset"),
+            "metrics": {k: round(float(metrics[k]), 4) for k in SUMMARY_METRICS
+                        if k in metrics and metrics[k] is not None},
+            "error": cert.get("error"),
+        }
+    n = len(tasks)
+    doc = {"format_version": FORMAT_VERSION, "name": name, "oracle_settings": settings,
+           "certified": sum(t["certified"] for t in tasks.values()), "tasks_total": n,
+           "tasks": dict(sorted(tasks.items()))}
+    path = Path(path) if path is not None else CERTIFICATE_DIR / f"{name}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(_jsonable(doc), indent=1, sort_keys=False) + "\n")
+    return path
+
+
+def certificate_for(task_id: str, directory: Path | None = None) -> dict[str, Any] | None:
+    """The committed certificate of ``task_id`` (None when no published file in ``directory``,
+    default `CERTIFICATE_DIR`, lists it)."""
+    for path in sorted((directory or CERTIFICATE_DIR).glob("*.json")):
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        entry = doc.get("tasks", {}).get(task_id)
+        if entry is not None:
+            return {**entry, "published_in": path.name}
+    return None

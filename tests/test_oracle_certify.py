@@ -1,0 +1,198 @@
+"""The privileged oracle, certificates and certified references."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dexbench import certify as cert_mod
+from dexbench.evaluation.runner import run_episode, task_info
+from dexbench.policies.oracle import OraclePolicy, OracleSettings, _to_frame
+from dexbench.references.reference import Reference
+from dexbench.tasks.factory import make_env
+
+TASK = "DexBench/Relocate-mustard-v0"
+TINY = {"samples": 4, "horizon": 2, "knots": 2, "mode": "mppi"}
+
+
+@pytest.fixture
+def certified_home(tmp_path, monkeypatch):
+    """Certified references go to (and are discovered from) a temporary folder."""
+    folder = tmp_path / "imported" / "certified"
+    monkeypatch.setattr(cert_mod, "certified_dir", lambda: folder)
+    monkeypatch.setenv("DEXBENCH_IMPORTED", str(tmp_path / "imported"))
+    return folder
+
+
+def _actions(env, policy, steps):
+    obs, _ = env.reset(seed=0)
+    info = task_info(env, 0)
+    info["env"] = env
+    policy.reset(info)
+    out = []
+    for _ in range(steps):
+        a = policy.act(obs)
+        out.append(a)
+        obs, *_ = env.step(a)
+    return np.array(out)
+
+
+def test_to_frame_is_the_inverse_rotation():
+    import mujoco
+
+    rng = np.random.default_rng(0)
+    q = rng.standard_normal(4)
+    q /= np.linalg.norm(q)
+    v = rng.standard_normal((5, 3))
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, q)
+    np.testing.assert_allclose(_to_frame(v, q), v @ R.reshape(3, 3), atol=1e-12)
+
+
+def test_oracle_refuses_without_the_env():
+    with pytest.raises(RuntimeError, match="privileged"):
+        OraclePolicy(**TINY).reset({"task_id": TASK, "seed": 0})
+
+
+def test_oracle_is_deterministic_and_seeded():
+    env = make_env(TASK)
+    a1 = _actions(env, OraclePolicy(**TINY), 6)
+    a2 = _actions(env, OraclePolicy(**TINY), 6)
+    a3 = _actions(env, OraclePolicy(**TINY, seed=5), 6)
+    assert a1.dtype == np.float32 and a1.shape == (6, env.action_space.shape[0])
+    assert np.array_equal(a1, a2)
+    assert not np.array_equal(a1, a3)
+    assert np.all(np.abs(a1) <= 1.0)
+
+
+def test_one_sample_oracle_is_replay():
+    """Sample 0 is the unperturbed plan: with one sample the oracle commands the reference."""
+    env = make_env(TASK)
+    acts = _actions(env, OraclePolicy(samples=1, horizon=2, knots=2), 5)
+    np.testing.assert_allclose(acts, env.reference_actions[1:6], atol=1e-6)
+
+
+class _Probe:
+    def __init__(self, privileged):
+        self.privileged = privileged
+        self.saw_env = None
+
+    def reset(self, info):
+        self.saw_env = "env" in info
+
+    def act(self, obs):
+        return np.zeros(30, dtype=np.float32)
+
+
+def test_only_privileged_policies_get_the_env():
+    env = make_env(TASK)
+    plain, privileged = _Probe(False), _Probe(True)
+    run_episode(env, plain, 0)
+    run_episode(env, privileged, 0)
+    assert plain.saw_env is False and privileged.saw_env is True
+
+
+def test_reference_robot_ctrl_round_trip(tmp_path):
+    T = 4
+    ref = Reference(object_ids=("mustard",), object_pos=np.zeros((T, 1, 3)),
+                    object_quat=np.tile([1.0, 0, 0, 0], (T, 1, 1)),
+                    robot_ctrl={"adroit": np.arange(T * 3, dtype=float).reshape(T, 3)})
+    back = Reference.load(ref.save(tmp_path / "r.npz"))
+    assert back.equals(ref)
+    assert ref.slice(1, 3).robot_ctrl["adroit"].shape == (2, 3)
+    from dexbench.errors import ReferenceFormatError
+
+    bad = ref.copy()
+    bad.robot_ctrl = {"adroit": np.zeros((T + 1, 3))}
+    with pytest.raises(ReferenceFormatError, match="robot_ctrl/adroit"):
+        bad.validate()
+
+
+def test_certified_reference_replays_bit_for_bit(certified_home):
+    """A certified (here: one-sample, i.e. replay) oracle episode becomes a reference whose
+    replay re-runs the same physics exactly."""
+    cert = cert_mod.certify_task(TASK, attempts=1, settings=OracleSettings(samples=1, horizon=2,
+                                                                            knots=2))
+    assert cert["error"] is None
+    assert cert["certified"], cert
+    cid = cert["certified_task_id"]
+    assert cid == "DexBench/Relocate-mustard-builtin_certified-v0"
+    index = json.loads((certified_home / "index.json").read_text())
+    assert [r["name"] for r in index["references"]] == ["builtin_certified"]
+
+    original = make_env(TASK)
+    run_episode(original, _Replay(), 0)
+    certified = make_env(cid)
+    assert certified.horizon == original.horizon
+    rec = run_episode(certified, _Replay(), 0)
+    assert rec["metrics"]["SR10"] == 1.0 and rec["metrics"]["E_o_cm"] == 0.0
+    a, b = original.episode_record(), certified.episode_record()
+    assert np.array_equal(a.object_pos[1:], b.object_pos[1:])
+    assert np.array_equal(a.keypoints, b.keypoints)
+
+
+class _Replay:
+    def reset(self, info):
+        self.actions, self.k = info["reference_actions"], 0
+
+    def act(self, obs):
+        self.k += 1
+        return self.actions[min(self.k, len(self.actions) - 1)]
+
+
+def test_certify_resumes_without_redoing(tmp_path, monkeypatch):
+    calls = []
+
+    def fake(task_id, attempts=3, settings=None, save=True, index=True):
+        calls.append(task_id)
+        if task_id.endswith("stop-v0"):
+            raise KeyboardInterrupt  # the run is killed here
+        return {"task_id": task_id, "certified": True, "attempts": [{}], "metrics": {"SR10": 1.0},
+                "wall_time_s": 1.0, "error": None}
+
+    monkeypatch.setattr(cert_mod, "certify_task", fake)
+    ids = ["DexBench/Relocate-a-v0", "DexBench/Relocate-stop-v0", "DexBench/Relocate-c-v0"]
+    with pytest.raises(KeyboardInterrupt):
+        cert_mod.certify(ids, tmp_path)
+    with open(tmp_path / cert_mod.LOG_NAME, "a") as f:
+        f.write('{"task_id": "torn')  # a line cut by the kill is ignored
+    calls.clear()
+    ids[1] = "DexBench/Relocate-b-v0"
+    done = cert_mod.certify(ids, tmp_path)
+    assert calls == ["DexBench/Relocate-b-v0", "DexBench/Relocate-c-v0"]
+    assert list(done) == ids
+
+
+def test_a_task_that_cannot_be_certified_is_recorded():
+    cert = cert_mod.certify_task("DexBench/Grasp-mustard-v0", attempts=1)
+    assert cert["certified"] is False and "Relocate" in cert["error"]
+    cert = cert_mod.certify_task("DexBench/Relocate-nosuchthing-v0", attempts=1)
+    assert cert["certified"] is False and cert["error"]
+
+
+def test_publish_and_lookup(tmp_path):
+    certs = [{"task_id": TASK, "certified": True, "seed": 1, "attempts": [{}, {}],
+              "wall_time_s": 12.34, "metrics": {"SR10": 1.0, "E_o_cm": 1.23456, "other": 3.0},
+              "settings": OracleSettings().to_dict(), "error": None}]
+    path = cert_mod.publish("demo", certs, tmp_path / "demo.json")
+    doc = json.loads(path.read_text())
+    assert doc["certified"] == 1 and doc["tasks"][TASK]["metrics"] == {"SR10": 1.0, "E_o_cm": 1.2346}
+    found = cert_mod.certificate_for(TASK, tmp_path)
+    assert found["attempts"] == 2 and found["published_in"] == "demo.json"
+    assert cert_mod.certificate_for("DexBench/Relocate-mug-v0", tmp_path) is None
+
+
+def test_task_card_shows_the_certificate(tmp_path, monkeypatch, capsys):
+    from dexbench.cli import main
+
+    monkeypatch.setattr(cert_mod, "CERTIFICATE_DIR", tmp_path)
+    assert main(["info", TASK]) == 0
+    assert "certified" in capsys.readouterr().out
+    cert_mod.publish("demo", [{"task_id": TASK, "certified": True, "seed": 0, "attempts": [{}],
+                               "wall_time_s": 30.0, "metrics": {"E_o_cm": 1.5, "SR_o": 0.9},
+                               "error": None}])
+    assert main(["info", TASK]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("certified"))
+    assert "yes" in line and "E_o_cm 1.50" in line and "demo.json" in line
