@@ -45,8 +45,9 @@ SUFFIX = "_certified"
 CERTIFICATE_DIR = Path(__file__).parent / "certificates"
 LOG_NAME = "certificates.jsonl"
 FORMAT_VERSION = 1
-#: Families whose success a certificate can check and whose tasks certified references feed.
-CERTIFIABLE = ("Relocate", "Track")
+#: Families whose certified episodes become references (the others' tasks build their reference
+#: from a built-in one, so a certificate there is a feasibility record only).
+REFERENCE_FAMILIES = ("Relocate", "Track")
 
 
 def certified_dir() -> Path:
@@ -133,8 +134,6 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
                             "settings": settings.to_dict(), "error": None}
     try:
         tid = parse_task_id(task_id)
-        if tid.family not in CERTIFIABLE:
-            raise ValueError(f"{task_id}: certificates cover {', '.join(CERTIFIABLE)} tasks")
         env = gym.make(task_id).unwrapped
         cert["object_asset"] = [o.source for o in env.task.objects]
         best = None
@@ -155,7 +154,7 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
         _, record, trajectory, seed = best
         cert.update(certified=record["metrics"]["success"] == 1.0, seed=seed,
                     metrics=record["metrics"], steps=record["steps"])
-        if cert["certified"] and save:
+        if cert["certified"] and save and tid.family in REFERENCE_FAMILIES:
             meta = {"source": CERTIFIED, "certified_from": task_id, "oracle_seed": seed,
                     "oracle_settings": settings.to_dict(), "object_asset": cert["object_asset"]}
             cert["reference"] = str(save_certified(env, trajectory, meta))
@@ -210,10 +209,12 @@ def _worker(args: tuple) -> dict[str, Any]:
 
 def certify(task_ids: Sequence[str], out: Path, attempts: int = 3,
             settings: OracleSettings | None = None, workers: int = 1, resume: bool = True,
-            progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, dict[str, Any]]:
+            progress: Callable[[dict[str, Any]], None] | None = None,
+            retry_failed: bool = False) -> dict[str, dict[str, Any]]:
     """Certify ``task_ids``, appending each certificate to ``out/certificates.jsonl`` as it ends.
 
-    With ``resume`` the tasks already in the log are skipped; otherwise the log starts afresh.
+    With ``resume`` the tasks already in the log are skipped (``retry_failed``: but the ones not
+    certified run again, e.g. with more ``attempts``); otherwise the log starts afresh.
     ``workers`` > 1 runs tasks in spawned processes; each oracle still uses every core for its
     rollouts (``settings.threads``), so on 2 cores ``workers=1`` is fastest.
     """
@@ -224,6 +225,8 @@ def certify(task_ids: Sequence[str], out: Path, attempts: int = 3,
     if not resume and log.exists():
         log.unlink()
     done = read_log(log)
+    if retry_failed:
+        done = {t: c for t, c in done.items() if c.get("certified")}
     todo = [t for t in dict.fromkeys(task_ids) if t not in done]
     if callable(getattr(progress, "begin", None)):
         progress.begin(len(done) + len(todo), [_as_record(done[t]) for t in done if t in task_ids])
@@ -268,6 +271,32 @@ def _jsonable(obj: Any) -> Any:
     from dexbench.evaluation.runner import to_jsonable
 
     return to_jsonable(obj)
+
+
+# ---------------------------------------------------------------- as an evaluation report
+def oracle_report(task_ids: Sequence[str], certificates: dict[str, dict[str, Any]],
+                  suite: Any = None) -> dict[str, Any]:
+    """The report ``dexbench evaluate --policy oracle`` (seed 0, one episode per task) would
+    write for ``task_ids``, from the certificates' first attempts — the same episodes (the
+    oracle is seeded by (settings seed, episode seed) and attempt 0 is settings seed 0).
+
+    Only default-settings certificates qualify; a task without one raises `ValueError`."""
+    from dexbench.evaluation.runner import normalise_task_ids, run_config
+    from dexbench.evaluation.summary import summarise
+
+    ids = normalise_task_ids(task_ids)
+    default = OracleSettings().to_dict()
+    records = []
+    for tid in ids:
+        cert = certificates.get(tid)
+        if cert is None or "first_record" not in cert:
+            raise ValueError(f"{tid}: no certificate with a first attempt: certify it first")
+        if cert.get("settings") != default:
+            raise ValueError(f"{tid}: certified with non-default oracle settings; `--policy "
+                             "oracle` means the defaults: re-certify without overrides")
+        records.append(cert["first_record"])
+    config = run_config(ids, "oracle", 1, 0, {}, suite, None)
+    return {"config": config, "episodes": records, "summary": summarise(records)}
 
 
 # ---------------------------------------------------------------- committed summaries

@@ -92,7 +92,7 @@ def _parser() -> argparse.ArgumentParser:
 
     cert = sub.add_parser("certify", help="run the privileged oracle; certify solvable tasks")
     certw = cert.add_mutually_exclusive_group(required=True)
-    certw.add_argument("--suite", metavar="NAME", help="a suite's Relocate/Track tasks")
+    certw.add_argument("--suite", metavar="NAME", help="every task of a suite")
     certw.add_argument("--tasks", nargs="+", metavar="ID", help="task ids")
     cert.add_argument("--split", metavar="S", default=None, help="a split of the suite")
     cert.add_argument("--attempts", type=_positive_int, default=3,
@@ -101,11 +101,16 @@ def _parser() -> argparse.ArgumentParser:
                       help="tasks in N processes (each oracle uses every core; default 1)")
     cert.add_argument("--out", type=Path, default=None,
                       help="run folder (default <cache>/certify/<suite or 'tasks'>)")
+    cert.add_argument("--retry-failed", action="store_true",
+                      help="when resuming, run the tasks that were not certified again")
     cert.add_argument("--fresh", action="store_true",
                       help="start over instead of resuming the run folder's log")
     cert.add_argument("--publish", metavar="FILE", type=Path, default=None,
                       help="also write the derived numbers here, e.g. "
                            "dexbench/certificates/<suite>.json (committed; read by `dexbench info`)")
+    cert.add_argument("--json", metavar="OUT", type=Path, default=None,
+                      help="also write the first attempts as the report `dexbench evaluate --policy "
+                           "oracle --json OUT` gives (same episodes; a leaderboard submission)")
     cert.add_argument("--samples", type=_positive_int, default=None, help="oracle rollouts per step")
     cert.add_argument("--horizon", type=_positive_int, default=None,
                       help="oracle planning horizon (control steps)")
@@ -213,18 +218,22 @@ def _cmd_certify(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from dexbench import paths
-    from dexbench.certify import CERTIFIABLE, certify, publish
+    from dexbench.certify import certify, publish
+    from dexbench.errors import DexBenchError
     from dexbench.evaluation import ConsoleProgress
     from dexbench.policies.oracle import OracleSettings
-    from dexbench.task_id import parse_task_id
 
+    suite = None
     if args.suite:
         from dexbench.suites import check_available, load_suite
 
         suite = load_suite(args.suite)
-        task_ids = [t for t in suite.split(args.split) if parse_task_id(t).family in CERTIFIABLE]
+        task_ids = list(suite.split(args.split))
         check_available(suite, tuple(task_ids))
         name = suite.name if args.split is None else f"{suite.name}-{args.split}"
+        if args.json and (args.split or suite.episodes != 1 or suite.seed != 0):
+            raise DexBenchError(f"--json: suite {suite.name} (or a split) is not one seed-0 episode "
+                                "per task; run `dexbench evaluate --policy oracle` instead")
     else:
         task_ids, name = list(args.tasks), "tasks"
     settings = OracleSettings()
@@ -234,11 +243,17 @@ def _cmd_certify(args: argparse.Namespace) -> int:
         settings = replace(settings, horizon=args.horizon)
     out = args.out or paths.cache_dir() / "certify" / name
     certs = certify(task_ids, out, attempts=args.attempts, settings=settings, workers=args.workers,
-                    resume=not args.fresh, progress=ConsoleProgress())
+                    resume=not args.fresh, progress=ConsoleProgress(),
+                    retry_failed=args.retry_failed)
     ok = sum(c["certified"] for c in certs.values())
     print(f"certified {ok} of {len(certs)} tasks; log: {out / 'certificates.jsonl'}")
     if args.publish:
         print(f"wrote {publish(name, certs.values(), args.publish)}")
+    if args.json:
+        from dexbench.certify import oracle_report
+        from dexbench.evaluation import write_json
+
+        print(f"wrote {write_json(oracle_report(task_ids, certs, suite), args.json)}")
     return 0
 
 

@@ -166,8 +166,6 @@ def test_certify_resumes_without_redoing(tmp_path, monkeypatch):
 
 
 def test_a_task_that_cannot_be_certified_is_recorded():
-    cert = cert_mod.certify_task("DexBench/Grasp-mustard-v0", attempts=1)
-    assert cert["certified"] is False and "Relocate" in cert["error"]
     cert = cert_mod.certify_task("DexBench/Relocate-nosuchthing-v0", attempts=1)
     assert cert["certified"] is False and cert["error"]
 
@@ -196,3 +194,50 @@ def test_task_card_shows_the_certificate(tmp_path, monkeypatch, capsys):
     assert main(["info", TASK]) == 0
     line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("certified"))
     assert "yes" in line and "E_o_cm 1.50" in line and "demo.json" in line
+
+
+@pytest.mark.slow
+def test_certify_first_attempt_is_the_oracle_evaluation(certified_home, tmp_path):
+    """`dexbench certify --json` reports exactly the episodes `evaluate --policy oracle` runs."""
+    from dexbench.evaluation.runner import evaluate
+
+    certs = cert_mod.certify([TASK], tmp_path / "run", attempts=1)
+    report = cert_mod.oracle_report([TASK], certs)
+    direct = evaluate([TASK], "oracle", 1, 0)
+    assert report["config"] == direct["config"]
+    a, b = report["episodes"][0], direct["episodes"][0]
+    assert {k: a[k] for k in a if k != "wall_time_s"} == {k: b[k] for k in b if k != "wall_time_s"}
+    assert report["summary"]["overall"]["success"] == direct["summary"]["overall"]["success"]
+
+
+def test_retry_failed_reruns_only_the_uncertified(tmp_path, monkeypatch):
+    calls = []
+
+    def fake(task_id, attempts=3, settings=None, save=True, index=True):
+        calls.append((task_id, attempts))
+        return {"task_id": task_id, "certified": attempts > 1 or task_id.endswith("a-v0"),
+                "attempts": [{}] * attempts, "metrics": {}, "wall_time_s": 1.0, "error": None}
+
+    monkeypatch.setattr(cert_mod, "certify_task", fake)
+    ids = ["DexBench/Relocate-a-v0", "DexBench/Relocate-b-v0"]
+    cert_mod.certify(ids, tmp_path, attempts=1)
+    calls.clear()
+    done = cert_mod.certify(ids, tmp_path, attempts=3, retry_failed=True)
+    assert calls == [("DexBench/Relocate-b-v0", 3)]
+    assert all(c["certified"] for c in done.values())
+
+
+def test_a_suite_can_require_certified_tasks(tmp_path, monkeypatch):
+    from dexbench.errors import UnknownTaskError
+    from dexbench.suites import Suite, check_available
+
+    monkeypatch.setattr(cert_mod, "CERTIFICATE_DIR", tmp_path)
+    other = "DexBench/Relocate-mug-v0"
+    suite = Suite("demo", 1, "", "none", 0, 1, (TASK, other), require_certified=True)
+    cert_mod.publish("demo", [{"task_id": TASK, "certified": True, "attempts": [{}],
+                               "wall_time_s": 1.0, "metrics": {}, "error": None},
+                              {"task_id": other, "certified": False, "attempts": [{}],
+                               "wall_time_s": 1.0, "metrics": {}, "error": None}])
+    check_available(suite, (TASK,))
+    with pytest.raises(UnknownTaskError, match="requires certified tasks.*Relocate-mug-v0"):
+        check_available(suite, (TASK, other))

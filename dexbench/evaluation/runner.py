@@ -314,6 +314,23 @@ def _fmt_duration(seconds: float) -> str:
 
 
 # ---------------------------------------------------------------- evaluate
+def run_config(ids: list[str], policy_spec: str, episodes: int, seed: int,
+               env_kwargs: dict | None, suite: Any, policy: Any, *,
+               step_timeout_s: float | None = None, episode_timeout_s: float | None = None,
+               backend: str = "local") -> dict[str, Any]:
+    """The ``config`` block of an evaluation report (what `evaluate` records for its run)."""
+    from dexbench import __version__
+    from dexbench.evaluation.store import policy_hash
+
+    kwargs = {**dict(env_kwargs or {}), **getattr(policy, "env_kwargs", {})}
+    if suite is not None and not isinstance(suite, dict):
+        suite = {"name": suite.name, "version": int(suite.version)}
+    return {"tasks": list(ids), "policy": policy_spec, "episodes": episodes, "seed": seed,
+            "env_kwargs": kwargs, "dexbench_version": __version__, "suite": suite,
+            "policy_hash": policy_hash(policy_spec), "step_timeout_s": step_timeout_s,
+            "episode_timeout_s": episode_timeout_s, "backend": backend}
+
+
 def evaluate(
     task_ids: list[str],
     policy_spec: str,
@@ -357,8 +374,7 @@ def evaluate(
     ``episode_timeout_s`` changes a completed episode's record, so neither is part of the run
     config that ``resume`` matches (both are in the result's ``config``).
     """
-    from dexbench import __version__
-    from dexbench.evaluation.store import ResultsStore, policy_hash
+    from dexbench.evaluation.store import ResultsStore
     from dexbench.policies import load_policy
 
     if episodes < 1:
@@ -384,13 +400,10 @@ def evaluate(
     if not ids:
         raise UnknownTaskError("no tasks to evaluate: pass at least one task id")
     policy = load_policy(policy_spec)
-    kwargs = {**dict(env_kwargs or {}), **getattr(policy, "env_kwargs", {})}
-    if suite is not None and not isinstance(suite, dict):
-        suite = {"name": suite.name, "version": int(suite.version)}
-    config = {"tasks": ids, "policy": policy_spec, "episodes": episodes, "seed": seed,
-              "env_kwargs": kwargs, "dexbench_version": __version__, "suite": suite,
-              "policy_hash": policy_hash(policy_spec), "step_timeout_s": step_timeout_s,
-              "episode_timeout_s": episode_timeout_s, "backend": backend}
+    config = run_config(ids, policy_spec, episodes, seed, env_kwargs, suite, policy,
+                        step_timeout_s=step_timeout_s, episode_timeout_s=episode_timeout_s,
+                        backend=backend)
+    kwargs = config["env_kwargs"]
     jobs = [(tid, seed + i) for tid in ids for i in range(episodes)]
     results: dict[tuple[str, int], dict[str, Any]] = {}
     db = ResultsStore(store) if store is not None else None

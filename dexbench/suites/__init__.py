@@ -3,6 +3,8 @@
 A manifest (``dexbench/suites/<name>.json``) holds ``name``, ``version``, ``description``,
 ``requires`` (``"none"`` or ``"DEXBENCH_DATA"``), ``seed`` and ``episodes`` (per task) and
 ``tasks``: task ids. ``splits`` names subsets (seen/unseen objects or subjects) as lists of ids.
+An optional ``"require_certified": true`` makes `check_available` refuse the suite unless every
+task has a published oracle certificate of success (`dexbench.certify.certificate_for`).
 `write_manifests` regenerates them from the registry (``python -m dexbench.suites --write``, with
 the shared data present); a changed task list means a new suite ``version``.
 """
@@ -34,6 +36,7 @@ class Suite:
     episodes: int
     tasks: tuple[str, ...]
     splits: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    require_certified: bool = False
 
     def split(self, name: str | None) -> tuple[str, ...]:
         """The task ids of a split (all tasks for None)."""
@@ -58,7 +61,8 @@ def load_suite(name: str) -> Suite:
     raw = json.loads(path.read_text())
     return Suite(raw["name"], int(raw["version"]), raw["description"], raw["requires"],
                  int(raw["seed"]), int(raw["episodes"]), tuple(raw["tasks"]),
-                 {k: tuple(v) for k, v in raw.get("splits", {}).items()})
+                 {k: tuple(v) for k, v in raw.get("splits", {}).items()},
+                 bool(raw.get("require_certified", False)))
 
 
 def check_available(suite: Suite, task_ids: tuple[str, ...]) -> None:
@@ -72,6 +76,15 @@ def check_available(suite: Suite, task_ids: tuple[str, ...]) -> None:
                 if suite.requires != "none" else "reinstall dexbench")
         raise UnknownTaskError(f"suite {suite.name!r}: {len(missing)} of {len(task_ids)} tasks are "
                                f"not registered here (e.g. {missing[0]}): {hint}")
+    if suite.require_certified:
+        from dexbench.certify import certificate_for
+
+        bad = [t for t in task_ids if not (certificate_for(t) or {}).get("certified")]
+        if bad:
+            raise UnknownTaskError(
+                f"suite {suite.name!r} requires certified tasks, and {len(bad)} of {len(task_ids)} "
+                f"have no published certificate of success (e.g. {bad[0]}): `dexbench certify "
+                "--tasks ID --publish dexbench/certificates/NAME.json`, or drop them")
 
 
 def _manifests() -> list[dict]:
