@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -51,8 +52,10 @@ REFERENCE_FAMILIES = ("Relocate", "Track")
 
 
 def certified_dir() -> Path:
-    """Where certified references live (an imported-references folder)."""
-    return paths.cache_dir() / "imported" / CERTIFIED
+    """Where certified references live: ``$DEXBENCH_CERTIFIED``, else
+    ``<cache>/imported/certified`` (an imported-references folder, so they register)."""
+    env = os.environ.get("DEXBENCH_CERTIFIED")
+    return Path(env).expanduser() if env else paths.cache_dir() / "imported" / CERTIFIED
 
 
 def certified_task_id(task_id: str) -> str:

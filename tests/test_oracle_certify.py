@@ -21,7 +21,7 @@ TINY = {"samples": 4, "horizon": 2, "knots": 2, "mode": "mppi"}
 def certified_home(tmp_path, monkeypatch):
     """Certified references go to (and are discovered from) a temporary folder."""
     folder = tmp_path / "imported" / "certified"
-    monkeypatch.setattr(cert_mod, "certified_dir", lambda: folder)
+    monkeypatch.setenv("DEXBENCH_CERTIFIED", str(folder))
     monkeypatch.setenv("DEXBENCH_IMPORTED", str(tmp_path / "imported"))
     return folder
 
@@ -241,3 +241,38 @@ def test_a_suite_can_require_certified_tasks(tmp_path, monkeypatch):
     check_available(suite, (TASK,))
     with pytest.raises(UnknownTaskError, match="requires certified tasks.*Relocate-mug-v0"):
         check_available(suite, (TASK, other))
+
+
+@pytest.mark.slow
+def test_killed_certification_resumes_without_redoing(tmp_path):
+    """SIGKILL `dexbench certify` after its first certificate; the rerun does only the rest."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    ids = ["DexBench/Relocate-mustard-v0", "DexBench/Relocate-mug-v0",
+           "DexBench/Relocate-sugar_box-v0"]
+    out = tmp_path / "run"
+    env = {**os.environ, "DEXBENCH_IMPORTED": str(tmp_path / "imported"),
+           "DEXBENCH_CERTIFIED": str(tmp_path / "imported" / "certified")}
+    cmd = [sys.executable, "-m", "dexbench", "certify", "--tasks", *ids, "--attempts", "1",
+           "--samples", "1", "--horizon", "2", "--out", str(out)]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log = out / cert_mod.LOG_NAME
+    deadline = time.time() + 300
+    while time.time() < deadline and not (log.is_file() and log.read_text().count("\n") >= 1):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    first = cert_mod.read_log(log)
+    assert 1 <= len(first) < len(ids)
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    final = cert_mod.read_log(log)
+    assert list(final) == ids
+    lines = [ln for ln in log.read_text().splitlines() if ln.strip()]
+    assert len(lines) == len(ids)  # nothing certified twice
+    for tid in first:
+        assert final[tid]["wall_time_s"] == first[tid]["wall_time_s"]
