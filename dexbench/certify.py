@@ -157,6 +157,7 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
         _, record, trajectory, seed = best
         cert.update(certified=record["metrics"]["success"] == 1.0, seed=seed,
                     metrics=record["metrics"], steps=record["steps"])
+        # A success ends the loop, so the env's episode record is the certified episode's.
         if cert["certified"] and save and tid.family in REFERENCE_FAMILIES:
             meta = {"source": CERTIFIED, "certified_from": task_id, "oracle_seed": seed,
                     "oracle_settings": settings.to_dict(), "object_asset": cert["object_asset"]}
@@ -303,7 +304,8 @@ def oracle_report(task_ids: Sequence[str], certificates: dict[str, dict[str, Any
 
 
 # ---------------------------------------------------------------- committed summaries
-SUMMARY_METRICS = ("success", "SR10", "SR3", "E_o_cm", "E_h_cm", "SR_o", "SR_h", "max_lift_cm")
+SUMMARY_METRICS = ("success", "SR10", "SR3", "final_distance_cm", "E_o_cm", "E_h_cm", "SR_o", "SR_h",
+                   "max_lift_cm", "ADD_AUC")
 
 
 def publish(name: str, certificates: Iterable[dict[str, Any]], path: Path | None = None) -> Path:

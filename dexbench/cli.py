@@ -206,7 +206,8 @@ def _certificate_text(task_id: str) -> str:
     if cert is None:
         return "no (no published certificate lists this task: `dexbench certify --tasks ID`)"
     m = cert.get("metrics", {})
-    margin = ", ".join(f"{k} {m[k]:.2f}" for k in ("E_o_cm", "SR_o", "max_lift_cm") if k in m)
+    margin = ", ".join(f"{k} {m[k]:.2f}" for k in ("final_distance_cm", "E_o_cm", "SR_o", "ADD_AUC")
+                       if k in m)
     verdict = "yes" if cert["certified"] else "NO: the oracle failed"
     assets = "/".join(cert.get("object_asset") or ["?"])
     return (f"{verdict} — privileged oracle, seed {cert.get('seed')}, {cert['attempts']} "

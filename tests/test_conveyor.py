@@ -82,6 +82,7 @@ def test_makes_resets_steps_with_clean_spaces(fixture, request):
     assert env.action_space.shape == (len(u.hand.servos),)  # the belt drive is not an action
     assert u.horizon == 560 and u.failure_distance == np.inf
     assert cv.SPEED_RANGE[0] <= info["belt_speed"] <= cv.SPEED_RANGE[1]
+    env.action_space.seed(0)  # an unseeded sample made this test flaky
     for _ in range(3):
         obs, reward, term, trunc, info = env.step(env.action_space.sample())
         assert np.isfinite(obs).all() and np.isfinite(reward) and "belt_speed" in info

@@ -258,7 +258,11 @@ def test_committed_leaderboard_is_valid_and_current_without_envs_or_data(tmp_pat
                           timeout=120, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     accepted, problems, mujoco = proc.stdout.strip().splitlines()
-    assert accepted == str(sorted((s, p) for s in BASELINE_SUITES for p in BASELINES))
+    expected = {(s, p) for s in BASELINE_SUITES for p in BASELINES}
+    committed = {(d.parent.name, d.name)
+                 for d in (REPO_ROOT / "leaderboard" / "submissions").glob("*/*") if d.is_dir()}
+    assert expected <= committed
+    assert accepted == str(sorted(committed))  # the baselines and every other committed entry
     assert problems == "[] []" and mujoco == "False"
 
 
