@@ -9,6 +9,7 @@ import pytest
 
 from dexbench import certify as cert_mod
 from dexbench.evaluation.runner import run_episode, task_info
+from dexbench.policies.baselines import ReplayPolicy
 from dexbench.policies.oracle import OraclePolicy, OracleSettings, _to_frame
 from dexbench.references.reference import Reference
 from dexbench.tasks.factory import make_env
@@ -123,23 +124,14 @@ def test_certified_reference_replays_bit_for_bit(certified_home):
     assert [r["name"] for r in index["references"]] == ["builtin_certified"]
 
     original = make_env(TASK)
-    run_episode(original, _Replay(), 0)
+    run_episode(original, ReplayPolicy(), 0)
     certified = make_env(cid)
     assert certified.horizon == original.horizon
-    rec = run_episode(certified, _Replay(), 0)
+    rec = run_episode(certified, ReplayPolicy(), 0)
     assert rec["metrics"]["SR10"] == 1.0 and rec["metrics"]["E_o_cm"] == 0.0
     a, b = original.episode_record(), certified.episode_record()
     assert np.array_equal(a.object_pos[1:], b.object_pos[1:])
     assert np.array_equal(a.keypoints, b.keypoints)
-
-
-class _Replay:
-    def reset(self, info):
-        self.actions, self.k = info["reference_actions"], 0
-
-    def act(self, obs):
-        self.k += 1
-        return self.actions[min(self.k, len(self.actions) - 1)]
 
 
 def test_certify_resumes_without_redoing(tmp_path, monkeypatch):
