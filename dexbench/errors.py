@@ -13,6 +13,11 @@ class AssetError(DexBenchError):
     """An asset (mesh, hand model) is missing or cannot be built."""
 
 
+class MenagerieUnavailable(AssetError):
+    """A Menagerie hand model cannot be had here (no ``MENAGERIE_ROOT``, no cached copy, and the
+    download is off or failed). Tests that need such a model skip with its message."""
+
+
 class ReferenceFormatError(DexBenchError):
     """A reference file is truncated, corrupt or violates the format (SPEC §3)."""
 

@@ -21,3 +21,19 @@ def data_root():
     if root is None:
         pytest.skip("shared data absent: set DEXBENCH_DATA to a folder laid out like shared/data")
     return root
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A test that reaches a Menagerie hand model this machine cannot have (no MENAGERIE_ROOT, no
+    cached copy, no download) is skipped with the model's one-line reason, not failed."""
+    outcome = yield
+    report = outcome.get_result()
+    if call.excinfo is None or report.outcome != "failed":
+        return
+    from dexbench.errors import MenagerieUnavailable
+
+    if call.excinfo.errisinstance(MenagerieUnavailable):
+        report.outcome = "skipped"
+        report.longrepr = (str(item.path), item.location[1] or 0,
+                           f"Skipped: {str(call.excinfo.value).splitlines()[0]}")

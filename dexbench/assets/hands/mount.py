@@ -18,7 +18,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from dexbench.errors import AssetError
+from dexbench.errors import MenagerieUnavailable
 
 MOUNT_JOINTS = ("mount_x", "mount_y", "mount_z", "mount_rx", "mount_ry", "mount_rz")
 HOME_WRIST = (0.0, -0.27, 0.2)  # m, world: the Adroit palm keypoint at its zero pose
@@ -39,9 +39,9 @@ MOUNT_ARMATURE = {"slide": 2.0, "hinge": 0.1}
 #: hand) to DexBench's (fingers +y, palm −z): 180° about (1, 1, 0)/√2.
 HAND_TO_MOUNT = (0.0, 0.7071067811865476, 0.7071067811865476, 0.0)
 _HINT = (
-    "install `mujoco-menagerie` (pip) and either allow it to download the model or set "
-    "MENAGERIE_ROOT to a Menagerie checkout (git clone https://github.com/google-deepmind/"
-    "mujoco_menagerie)"
+    "set MENAGERIE_ROOT to a MuJoCo Menagerie checkout (git clone https://github.com/"
+    "google-deepmind/mujoco_menagerie), or allow the mujoco-menagerie package to download it "
+    "(unset DEXBENCH_OFFLINE, network to github.com); Adroit tasks need neither"
 )
 
 
@@ -65,24 +65,60 @@ def menagerie_root() -> Path | None:
     return None
 
 
+def offline() -> bool:
+    """``DEXBENCH_OFFLINE=1``: never download anything (Menagerie models fail at once)."""
+    return os.environ.get("DEXBENCH_OFFLINE", "").strip().lower() in ("1", "true", "yes", "on")
+
+
+#: Models whose download already failed in this process → the one-line reason. The
+#: ``mujoco-menagerie`` downloader retries by itself (about 7 s), so DexBench tries once per process.
+_DOWNLOAD_FAILED: dict[str, str] = {}
+
+
+def _unavailable(robot: str, why: str) -> MenagerieUnavailable:
+    return MenagerieUnavailable(f"Menagerie model {robot} unavailable ({why}): {_HINT}")
+
+
 def menagerie_xml(robot: str, entry: str) -> Path:
-    """Path of a Menagerie model's XML (``AssetError`` with the fix when it cannot be had)."""
+    """Path of a Menagerie model's XML (`MenagerieUnavailable` with the fix when it cannot be had).
+
+    Order: ``MENAGERIE_ROOT`` (or ``../shared/menagerie``); the package's cache; one download
+    attempt per process unless ``DEXBENCH_OFFLINE=1``.
+    """
     try:
         import mujoco_menagerie
     except ImportError:
-        raise AssetError(f"the {robot} model needs the mujoco-menagerie package: {_HINT}") from None
+        raise _unavailable(robot, "the mujoco-menagerie package is not installed") from None
     root = menagerie_root()
-    try:
-        info = mujoco_menagerie.get(robot)
-        cache = mujoco_menagerie.Cache(root=root) if root is not None else None
-        path = info.xml(entry, cache)
-    except Exception as exc:  # the package raises its own MenagerieError / OSError subclasses
-        where = f"MENAGERIE_ROOT={root}" if root is not None else "the Menagerie download"
-        raise AssetError(f"Menagerie model {robot}/{entry} unavailable from {where} ({exc}): "
-                         f"{_HINT}") from None
+    if root is not None:
+        try:
+            path = mujoco_menagerie.get(robot).xml(entry, mujoco_menagerie.Cache(root=root))
+        except Exception as exc:  # the package's MenagerieError / OSError subclasses
+            raise _unavailable(robot, f"not under MENAGERIE_ROOT={root}: {_first_line(exc)}") from None
+    else:
+        path = _from_package_cache(mujoco_menagerie, robot, entry)
     if not Path(path).is_file():
-        raise AssetError(f"Menagerie model file {path} is missing: {_HINT}")
+        raise _unavailable(robot, f"{path} is missing")
     return Path(path)
+
+
+def _from_package_cache(package, robot: str, entry: str) -> Path:
+    """The model from the package's cache, downloading it (once per process) when allowed."""
+    if robot in _DOWNLOAD_FAILED:
+        raise _unavailable(robot, _DOWNLOAD_FAILED[robot])
+    info, cache = package.get(robot), package.Cache()
+    if not cache.is_cached(info) and offline():
+        raise _unavailable(robot, "DEXBENCH_OFFLINE=1 and not in the mujoco-menagerie cache")
+    try:
+        return info.xml(entry, cache)
+    except Exception as exc:
+        _DOWNLOAD_FAILED[robot] = f"download failed: {_first_line(exc)}"
+        raise _unavailable(robot, _DOWNLOAD_FAILED[robot]) from None
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def mounted(xml: Path, root: str, wrist: tuple[str, tuple[float, float, float]],
