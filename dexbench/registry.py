@@ -58,7 +58,7 @@ RULES: dict[str, FamilyRule] = {
     "Pour": FamilyRule(objects=POUR_OBJECTS, sources=GRASP_SOURCES),
     "PlaceInside": FamilyRule(objects=PLACE_INSIDE_OBJECTS, sources=GRASP_SOURCES),
     "Conveyor": FamilyRule(objects=CONVEYOR_OBJECTS, sources=("builtin",), hands=("adroit", "panda")),
-    "Bimanual": FamilyRule(sources=("builtin",), hands=("shadow", "allegro"),
+    "Bimanual": FamilyRule(sources=("builtin",), hands=("adroit", "shadow", "allegro"),
                            synthetic=("carry", "handover")),
 }
 FAMILIES = tuple(RULES)

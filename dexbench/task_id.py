@@ -15,8 +15,11 @@ from dexbench.errors import UnknownTaskError
 NAMESPACE = "DexBench"
 DEFAULT_REFERENCE = "builtin"
 DEFAULT_HAND = "adroit"
-KNOWN_HANDS = ("adroit", "shadow", "shadow_left", "allegro", "allegro_left", "leap", "robotiq",
-               "panda")
+KNOWN_HANDS = ("adroit", "adroit_left", "shadow", "shadow_left", "allegro", "allegro_left", "leap",
+               "robotiq", "panda")
+#: Families whose ids always name the hand, default included: there it names a two-hand model
+#: (``Bimanual-mustard-carry-adroit-v0`` is the Adroit pair, ``adroit`` + ``adroit_left``).
+HAND_NAMED_FAMILIES = ("Bimanual",)
 _PART = re.compile(r"^[A-Za-z0-9_]+$")
 _VERSION = re.compile(r"^v(\d+)$")
 
@@ -35,7 +38,7 @@ class TaskId:
         parts = [self.family, self.object]
         if self.reference != DEFAULT_REFERENCE:
             parts.append(self.reference)
-        if self.hand != DEFAULT_HAND:
+        if self.hand != DEFAULT_HAND or self.family in HAND_NAMED_FAMILIES:
             parts.append(self.hand)
         return f"{NAMESPACE}/{'-'.join(parts)}-v{self.version}"
 

@@ -15,7 +15,7 @@ from dexbench.registry import DEXTEROUS_HANDS as HAND_NAMES
 from dexbench.task_id import parse_task_id
 from dexbench.tasks.factory import load_task
 
-MOUNTED = [h for h in HAND_NAMES if h != "adroit"]
+MOUNTED = [h for h in HAND_NAMES if h not in ("adroit", "adroit_left")]
 
 
 def _tid(hand: str) -> str:
@@ -99,9 +99,182 @@ def test_missing_model_is_a_one_line_error_with_the_fix(monkeypatch, tmp_path):
 
 
 def test_unknown_hand_is_a_one_line_error_naming_the_hands():
-    with pytest.raises(AssetError, match="choose one of adroit, shadow"):
+    with pytest.raises(AssetError, match="choose one of adroit, adroit_left, shadow"):
         get_hand("inspire")
     with pytest.raises(UnknownTaskError, match="unknown hand 'inspire'"):
         parse_task_id("DexBench/Relocate-mustard-builtin-inspire-v0")
     with pytest.raises(UnknownTaskError, match="nor is 'inspire' a hand"):
         load_task("DexBench/Relocate-mustard-inspire-v0")
+
+
+# ---------------------------------------------------------------- adroit_left: the mirror of adroit
+S = np.array([-1.0, 1.0, 1.0])  # the reflection through the world plane x = 0
+
+
+def _adroit_pair():
+    out = []
+    for name in ("adroit", "adroit_left"):
+        hand = get_hand(name)
+        model, index = build_scene(hand, [])
+        out.append((hand, model, index, mujoco.MjData(model)))
+    return out
+
+
+def _mesh_world(model, data, g):
+    m = model.geom_dataid[g]
+    a, n = model.mesh_vertadr[m], model.mesh_vertnum[m]
+    return model.mesh_vert[a:a + n] @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
+
+
+def _sites(index):
+    return np.concatenate([index.keypoint_site, index.aux_site])
+
+
+def test_adroit_left_is_the_mirror_image_of_adroit():
+    (rh, rm, ri, rd), (lh, lm, li, ld) = _adroit_pair()
+    assert lh.side == "left" and lh.joints == rh.joints and rm.nbody == lm.nbody
+    rj, lj = [rm.joint(j).id for j in rh.joints], [lm.joint(j).id for j in lh.joints]
+    np.testing.assert_array_equal(lm.jnt_range[lj], rm.jnt_range[rj])
+    np.testing.assert_array_equal(lm.jnt_limited[lj], rm.jnt_limited[rj])
+    np.testing.assert_array_equal(lm.jnt_type[lj], rm.jnt_type[rj])
+    assert [k.body for k in lh.keypoints + lh.aux_keypoints] == [
+        k.body for k in rh.keypoints + rh.aux_keypoints]
+    bodies = [(b, lm.body(rm.body(b).name).id) for b in range(1, rm.nbody)]
+    geoms = [(g, lm.geom(rm.geom(g).name).id) for g in range(rm.ngeom) if rm.geom(g).name]
+    assert len(geoms) == rm.ngeom == lm.ngeom  # every geom is named
+    rng = np.random.default_rng(0)
+    lo, hi = rm.jnt_range[rj].T
+    worst = 0.0
+    for q in [np.zeros(rh.nq), *rng.uniform(lo, hi, size=(4, rh.nq))]:
+        rd.qpos[ri.robot_qpos], ld.qpos[li.robot_qpos] = q, q
+        mujoco.mj_kinematics(rm, rd)
+        mujoco.mj_kinematics(lm, ld)
+        errors = [ld.site_xpos[_sites(li)] - S * rd.site_xpos[_sites(ri)]]  # every keypoint
+        for b, c in bodies:  # body frames and centres of mass
+            errors += [ld.xpos[c] - S * rd.xpos[b], ld.xipos[c] - S * rd.xipos[b],
+                       ld.xmat[c].reshape(3, 3) - np.diag(S) @ rd.xmat[b].reshape(3, 3) @ np.diag(S)]
+        for g, h in geoms:  # collision and visual geoms, meshes vertex by vertex
+            errors.append(ld.geom_xpos[h] - S * rd.geom_xpos[g])
+            if rm.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+                errors.append(_mesh_world(lm, ld, h) - S * _mesh_world(rm, rd, g))
+            else:
+                np.testing.assert_array_equal(lm.geom_size[h], rm.geom_size[g])
+                assert (lm.geom_contype[h], lm.geom_conaffinity[h]) == (
+                    rm.geom_contype[g], rm.geom_conaffinity[g])
+        worst = max(worst, max(float(np.abs(e).max()) for e in errors))
+    assert worst < 1e-9, worst
+    # The forearm base is its own mirror image: both arms start from (0, -0.7, 0.2).
+    np.testing.assert_allclose(lm.body_pos[lm.body("forearm").id], (0.0, -0.7, 0.2))
+    # Mirrored meshes keep outward normals (positive volume) and the masses are the same.
+    for k in range(lm.nmesh):
+        v = lm.mesh_vert[lm.mesh_vertadr[k]:lm.mesh_vertadr[k] + lm.mesh_vertnum[k]]
+        f = lm.mesh_face[lm.mesh_faceadr[k]:lm.mesh_faceadr[k] + lm.mesh_facenum[k]]
+        assert np.einsum("ij,ij->i", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]])).sum() > 0
+    np.testing.assert_allclose(lm.body_mass, rm.body_mass)
+
+
+def test_adroit_left_actuators_move_its_joints_as_adroit_s():
+    (rh, rm, ri, rd), (lh, lm, li, ld) = _adroit_pair()
+    ra, la = ActuatorMap(rm, ri.robot_qpos, ri.robot_dof, ri.actuators), ActuatorMap(
+        lm, li.robot_qpos, li.robot_dof, li.actuators)
+    np.testing.assert_array_equal(la.lo, ra.lo)
+    np.testing.assert_array_equal(la.hi, ra.hi)
+    q0 = np.zeros(rh.nq)
+    q0[rh.joints.index("ARTz")] = 0.2  # above the table
+    target = q0.copy()
+    for j, dq in (("ARTx", 0.05), ("ARRz", 0.3), ("WRJ0", 0.3), ("FFJ2", 0.5), ("THJ4", 0.4)):
+        target[rh.joints.index(j)] += dq  # positive controls
+    np.testing.assert_array_equal(la.static(target), ra.static(target))
+    for model, index, data, amap in ((rm, ri, rd, ra), (lm, li, ld, la)):
+        data.qpos[index.robot_qpos] = q0
+        data.ctrl[index.actuators] = amap.static(target)
+        mujoco.mj_step(model, data, nstep=200)
+    qr, ql = rd.qpos[ri.robot_qpos], ld.qpos[li.robot_qpos]
+    moved = np.abs(target - q0) > 0
+    assert (np.sign(qr - q0)[moved] == 1).all() and (np.sign(ql - q0)[moved] == 1).all()
+    np.testing.assert_allclose(ql, qr, atol=1e-6)  # the same motion, mirrored
+    np.testing.assert_allclose(ld.site_xpos[li.keypoint_site], S * rd.site_xpos[ri.keypoint_site],
+                               atol=1e-6)
+
+
+def test_adroit_left_reproduces_a_mirrored_adroit_reference_exactly():
+    from dexbench.references import catalogue
+    from dexbench.references.retarget import Retargeter, for_hand
+
+    ref = catalogue.load(catalogue.find("mustard", "builtin"))
+    assert "adroit" in ref.robot_qpos and not ref.H
+    left = for_hand(ref, get_hand("adroit_left"))
+    assert left.hand_sides == ("left",) and list(left.robot_qpos) == ["adroit_left"]
+    q = left.robot_qpos["adroit_left"]
+    np.testing.assert_array_equal(q, ref.robot_qpos["adroit"])  # the same joint values...
+    fk_left = Retargeter(get_hand("adroit_left")).forward(q)
+    fk_right = Retargeter(get_hand("adroit")).forward(q)
+    assert np.abs(fk_left - S * fk_right).max() < 1e-9  # ...are the mirror-image motion
+    np.testing.assert_array_equal(left.robot_keypoints["adroit_left"],
+                                  S * ref.robot_keypoints["adroit"])
+    np.testing.assert_array_equal(left.object_pos, S * ref.object_pos)
+
+
+def test_bimanual_adroit_pair_builds_without_menagerie(monkeypatch):
+    import dexbench.assets.hands.mount as mount
+    from dexbench.assets.hands.bimanual import PREFIX, bimanual
+
+    def no_menagerie(*args, **kwargs):
+        raise AssertionError("the Adroit pair must not need a Menagerie model")
+
+    monkeypatch.setattr(mount, "menagerie_xml", no_menagerie)
+    pair = bimanual("adroit")
+    adroit = get_hand("adroit")
+    assert pair.joints == adroit.joints + tuple(PREFIX + j for j in adroit.joints)
+    assert [p.name for p in pair.parts] == ["adroit", "adroit_left"]
+    model, index = build_scene(pair, [])
+    assert len(index.keypoint_site) == 12 and model.nu == len(pair.servos) == 60
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    kp = data.site_xpos[index.keypoint_site]
+    np.testing.assert_allclose(kp[6:], S * kp[:6], atol=1e-12)  # the left hand mirrors the right
+    for root in ("forearm", "L_forearm"):
+        np.testing.assert_allclose(data.xpos[model.body(root).id], (0.0, -0.7, 0.2), atol=1e-12)
+
+
+def test_offline_menagerie_miss_is_immediate_and_names_the_fix(monkeypatch, tmp_path):
+    """With no MENAGERIE_ROOT, no cached copy and DEXBENCH_OFFLINE=1, a Menagerie hand fails at
+    once (no download, no retries) with one line saying what to set."""
+    import time
+
+    from dexbench.assets.hands import mount
+    from dexbench.errors import MenagerieUnavailable
+
+    monkeypatch.setattr(mount, "menagerie_root", lambda: None)
+    monkeypatch.setenv("MENAGERIE_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("DEXBENCH_OFFLINE", "1")
+    t0 = time.perf_counter()
+    with pytest.raises(MenagerieUnavailable) as err:
+        get_hand("leap").model()
+    assert time.perf_counter() - t0 < 1.0
+    msg = str(err.value)
+    assert "\n" not in msg and "MENAGERIE_ROOT" in msg and "leap_hand" in msg
+    assert "DEXBENCH_OFFLINE" in msg
+
+
+def test_a_failed_download_is_not_retried_in_the_same_process(monkeypatch, tmp_path):
+    import mujoco_menagerie
+
+    from dexbench.assets.hands import mount
+    from dexbench.errors import MenagerieUnavailable
+
+    calls = []
+
+    def no_network(self, entry=None, cache=None):
+        calls.append(entry)
+        raise OSError("Name or service not known")
+
+    monkeypatch.setattr(mount, "menagerie_root", lambda: None)
+    monkeypatch.setattr(mount, "_DOWNLOAD_FAILED", {})
+    monkeypatch.setenv("MENAGERIE_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("DEXBENCH_OFFLINE", raising=False)
+    monkeypatch.setattr(type(mujoco_menagerie.get("robotiq_2f85")), "xml", no_network)
+    for _ in range(3):
+        with pytest.raises(MenagerieUnavailable, match="download failed"):
+            get_hand("robotiq").model()
+    assert len(calls) == 1

@@ -1,12 +1,15 @@
 """Suites: named, versioned lists of tasks scored together, as checked-in JSON manifests.
 
 A manifest (``dexbench/suites/<name>.json``) holds ``name``, ``version``, ``description``,
-``requires`` (``"none"`` or ``"DEXBENCH_DATA"``), ``seed`` and ``episodes`` (per task) and
-``tasks``: task ids. ``splits`` names subsets (seen/unseen objects or subjects) as lists of ids.
-An optional ``"require_certified": true`` makes `check_available` refuse the suite unless every
-task has a published oracle certificate of success (`dexbench.certify.certificate_for`).
+``requires`` (``"pip"``: nothing but the pip-installed dependencies — no data root, no Menagerie
+model; ``"none"``: the same, older spelling; or ``"DEXBENCH_DATA"``), ``seed`` and ``episodes``
+(per task) and ``tasks``: task ids. ``splits`` names subsets (seen/unseen objects or subjects)
+as lists of ids. An optional ``"require_certified": true`` makes `check_available` refuse the
+suite unless every task has a published oracle certificate of success
+(`dexbench.certify.certificate_for`).
 `write_manifests` regenerates them from the registry (``python -m dexbench.suites --write``, with
-the shared data present); a changed task list means a new suite ``version``.
+the shared data present; ``write_manifests(names=...)`` only the named ones); a changed task list
+means a new suite ``version``.
 """
 
 from __future__ import annotations
@@ -73,13 +76,14 @@ def check_available(suite: Suite, task_ids: tuple[str, ...]) -> None:
     missing = [t for t in task_ids if t not in known]
     if missing:
         hint = ("set DEXBENCH_DATA to a folder laid out like shared/data"
-                if suite.requires != "none" else "reinstall dexbench")
+                if suite.requires not in ("none", "pip") else "reinstall dexbench")
         raise UnknownTaskError(f"suite {suite.name!r}: {len(missing)} of {len(task_ids)} tasks are "
                                f"not registered here (e.g. {missing[0]}): {hint}")
     if suite.require_certified:
         from dexbench.certify import certificate_for
 
-        bad = [t for t in task_ids if not (certificate_for(t) or {}).get("certified")]
+        bad = [t for t in task_ids
+               if not ((c := certificate_for(t) or {}).get("certified") and not c.get("stale"))]
         if bad:
             raise UnknownTaskError(
                 f"suite {suite.name!r} requires certified tasks, and {len(bad)} of {len(task_ids)} "
@@ -97,18 +101,19 @@ def _manifests() -> list[dict]:
     dex = list_tasks(family="Relocate", source="dexycb", hand="adroit")
     builtin_families = ("Relocate", "Track", "Grasp", "Pour", "PlaceInside", "Bimanual", "Conveyor")
     default = [e.id for e in list_tasks(family="Relocate", source="builtin", hand="adroit")]
+    # Bimanual's "adroit" is the Adroit pair (adroit + adroit_left): no Menagerie model needed.
     default += [e.id for f in builtin_families[1:] for e in list_tasks(family=f, source="builtin")
-                if e.task.hand == ("shadow" if f == "Bimanual" else "adroit")
-                and e.task.object in VIVIDEX_OBJECTS]
+                if e.task.hand == "adroit" and e.task.object in VIVIDEX_OBJECTS]
     cross = [e.id for e in list_tasks(family="Relocate", source="builtin")]
     cross += [e.id for e in list_tasks(family="Relocate", source="dexycb")
               if e.task.object in VIVIDEX_OBJECTS and e.subject == 1]
     five = [e for e in dex if e.task.object in VIVIDEX_OBJECTS]
     return [
-        {"name": "default", "requires": "none", "episodes": 1,
-         "description": "built-in references only (runs on a fresh machine): Relocate on every "
-                        "object, every other family on ViViDex's five objects; Adroit (the Shadow "
-                        "pair for Bimanual)",
+        {"name": "default", "requires": "pip", "episodes": 1,
+         "description": "built-in references and pip packages only (runs on a fresh machine: no "
+                        "DEXBENCH_DATA, no Menagerie model): Relocate on every object, every other "
+                        "family on ViViDex's five objects; Adroit (the Adroit pair adroit + "
+                        "adroit_left for Bimanual)",
          "tasks": default,
          "splits": {"relocate": [t for t in default if "/Relocate-" in t]}},
         {"name": "dexycb-relocate-5", "requires": "DEXBENCH_DATA", "episodes": 1,
@@ -146,10 +151,13 @@ def _hands() -> tuple[str, ...]:
     return DEXTEROUS_HANDS
 
 
-def write_manifests(seed: int = 0) -> list[Path]:
-    """Regenerate every manifest; bump ``version`` where the task list changed."""
+def write_manifests(seed: int = 0, names: tuple[str, ...] | None = None) -> list[Path]:
+    """Regenerate every manifest (or those in ``names``); bump ``version`` where the task list
+    changed."""
     out = []
     for m in _manifests():
+        if names is not None and m["name"] not in names:
+            continue
         path = SUITE_DIR / f"{m['name']}.json"
         old = json.loads(path.read_text()) if path.is_file() else None
         version = 1 if old is None else old["version"] + (old["tasks"] != m["tasks"])

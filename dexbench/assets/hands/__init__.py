@@ -18,6 +18,7 @@ __all__ = ["HandSpec", "Keypoint", "LINK_GROUPS", "get_hand", "HAND_NAMES"]
 #: hand name → "module:attribute" of its `HandSpec` (imported on first use).
 _HANDS = {
     "adroit": "adroit:ADROIT",
+    "adroit_left": "adroit:ADROIT_LEFT",
     "shadow": "shadow:SHADOW",
     "shadow_left": "shadow:SHADOW_LEFT",
     "allegro": "allegro:ALLEGRO",

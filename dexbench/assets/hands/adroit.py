@@ -10,13 +10,34 @@ Actuation (*choice*, SPEC §2 and shared/README "measured facts"):
 - the 24 hand joints are position servos with kp = 10 (stock Adroit: 1, too weak to hold the
   heavier YCB objects), force limit ±5;
 - WRJ1's upper limit is widened from 0.175 to 0.44 rad (the references reach 0.436).
+
+The left hand ``adroit_left`` (`ADROIT_LEFT`) is DexBench's own construction: the same installed
+XML, read with MjSpec and reflected element by element through the world plane x = 0 (nothing is
+copied into the repository). With S = diag(−1, 1, 1), every position p (bodies, inertial frames,
+joints, geoms incl. ``fromto``, sites, cameras, lights, frames) becomes S p; every orientation R
+becomes S R S, i.e. the quaternion (w, x, y, z) → (w, x, −y, −z) (euler / axisangle / xyaxes /
+zaxis are resolved to quaternions first with the model's compiler settings); a full inertia
+tensor I becomes S I S; slide axes a → S a and hinge axes a → −S a (a reflection reverses the
+sense of rotation: S R(a, θ) S = R(−S a, θ)), so the same joint values give the mirror-image pose
+and joint ranges, limits, servos, tendons and contact pairs stay as they are. Mesh geoms are
+mirrored with a negative x mesh scale (MuJoCo accepts it: it mirrors the vertices and flips the
+face winding, so the normals still point out). Body and joint names and the keypoint bodies are
+the right hand's; keypoint offsets become S p. The forearm base stays at (0, −0.7, 0.2) — its own
+mirror image — so the two arms share a base point. FK(adroit_left, q) = S · FK(adroit, q) holds
+to rounding (tests/test_hands.py), which `dexbench.references.retarget.for_hand` uses: the mirror
+of a reference's Adroit joint trajectory is that same trajectory on ``adroit_left``
+(`MIRROR_OF`).
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import mujoco
+import numpy as np
 
 from dexbench.assets.hands.spec import HandSpec, Keypoint, package_file
+from dexbench.errors import AssetError
 
 JOINTS = (
     "ARTx ARTy ARTz ARRx ARRy ARRz WRJ1 WRJ0 FFJ3 FFJ2 FFJ1 FFJ0 MFJ3 MFJ2 MFJ1 MFJ0 "
@@ -89,3 +110,97 @@ ADROIT = HandSpec(
     root_body="forearm",
     version=1,
 )
+
+
+# ---------------------------------------------------------------------------- the left hand
+#: The reflection through the world plane x = 0.
+FLIP = np.array([-1.0, 1.0, 1.0])
+_QUAT = mujoco.mjtOrientation.mjORIENTATION_QUAT
+
+
+def _flip_quat(spec: mujoco.MjSpec, element, quat: str = "quat", alt: str = "alt") -> None:
+    """Orientation R → S R S, resolving an alternative orientation to a quaternion first."""
+    orientation = getattr(element, alt)
+    q = np.asarray(getattr(element, quat), float)
+    if orientation.type != _QUAT:
+        compiler = element.compiler or spec.compiler
+        q = np.asarray(spec.resolve_orientation(compiler.degree, compiler.eulerseq, orientation))
+        orientation.type = _QUAT
+    setattr(element, quat, (q * np.array([1.0, 1.0, -1.0, -1.0])).tolist())
+
+
+def _flip_pos(element, attr: str = "pos") -> None:
+    setattr(element, attr, (np.asarray(getattr(element, attr), float) * FLIP).tolist())
+
+
+def _flip_fromto(element) -> None:
+    ft = np.asarray(element.fromto, float)
+    if np.isfinite(ft[0]):  # NaN: not given
+        element.fromto = (ft * np.tile(FLIP, 2)).tolist()
+
+
+def mirror_spec(spec: mujoco.MjSpec) -> mujoco.MjSpec:
+    """Reflect a robot spec in place through the world plane x = 0 (see the module docstring).
+
+    Raises `AssetError` for elements this reflection does not handle (ball/free joints, height
+    fields, equality constraints, flexes, skins, actuators, sensors).
+    """
+    unsupported = [kind for kind, items in (
+        ("equality constraints", spec.equalities), ("flexes", spec.flexes), ("skins", spec.skins),
+        ("actuators", spec.actuators), ("sensors", spec.sensors),
+        ("height fields", spec.hfields)) if len(items)]
+    unsupported += [f"{j.type.name} joint {j.name}" for j in spec.joints
+                    if j.type not in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)]
+    if unsupported:
+        raise AssetError(f"cannot mirror {spec.modelname}: {', '.join(unsupported)}")
+    for body in spec.bodies:
+        _flip_pos(body)
+        _flip_quat(spec, body)
+        _flip_pos(body, "ipos")
+        _flip_quat(spec, body, "iquat", "ialt")
+        inertia = np.asarray(body.fullinertia, float)  # (xx, yy, zz, xy, xz, yz)
+        if np.isfinite(inertia[0]):
+            body.fullinertia = (inertia * np.array([1, 1, 1, -1, -1, 1.0])).tolist()
+    for frame in spec.frames:
+        _flip_pos(frame)
+        _flip_quat(spec, frame)
+    for joint in spec.joints:
+        _flip_pos(joint)
+        axis = np.asarray(joint.axis, float) * FLIP
+        joint.axis = (-axis if joint.type == mujoco.mjtJoint.mjJNT_HINGE else axis).tolist()
+    for element in list(spec.geoms) + list(spec.sites):
+        _flip_pos(element)
+        _flip_quat(spec, element)
+        _flip_fromto(element)
+    for camera in spec.cameras:
+        _flip_pos(camera)
+        _flip_quat(spec, camera)
+    for light in spec.lights:
+        _flip_pos(light)
+        _flip_pos(light, "dir")
+    for mesh in spec.meshes:  # a mesh's vertices are in its geom's frame: mirror them there
+        if np.any(np.asarray(mesh.refpos)) or np.any(np.asarray(mesh.refquat) != [1, 0, 0, 0]):
+            raise AssetError(f"cannot mirror mesh {mesh.name}: it has a reference frame")
+        _flip_pos(mesh, "scale")
+    return spec
+
+
+def _flip_keypoint(k: Keypoint) -> Keypoint:
+    return replace(k, pos=tuple(float(v) for v in np.asarray(k.pos) * FLIP))
+
+
+def _left_model() -> mujoco.MjSpec:
+    return mirror_spec(_model())
+
+
+ADROIT_LEFT = replace(
+    ADROIT,
+    name="adroit_left",
+    side="left",
+    model=_left_model,
+    source="gymnasium-robotics adroit_hand/adroit_relocate.xml mirrored through x = 0 by DexBench",
+    keypoints=tuple(_flip_keypoint(k) for k in ADROIT.keypoints),
+    aux_keypoints=tuple(_flip_keypoint(k) for k in ADROIT.aux_keypoints),
+)
+#: Hands built as the exact mirror image of another: same joints, FK(left, q) = S · FK(right, q).
+MIRROR_OF = {"adroit_left": "adroit"}

@@ -2,7 +2,10 @@
 
 The right hand's model is the base; the left hand's (mount included) is attached with the prefix
 ``L_``, so its joints, bodies and actuators are ``L_<name>``. Both mounts keep their own home (the
-wrist at the Adroit palm position); at reset each hand stands at its retargeted start pose.
+wrist at the Adroit palm position; the Adroit pair's two forearms share the base point
+(0, −0.7, 0.2), its arm joints moving each whole arm); at reset each hand stands at its
+retargeted start pose. The Adroit pair (``adroit`` + its mirror image ``adroit_left``) needs only
+pip packages; the Shadow and Allegro pairs need the Menagerie models.
 Joints, servos and keypoints are the right hand's then the left hand's: keypoints are
 (right wrist, right tips, left wrist, left tips), M = 2 × 6 for five-finger hands.
 """
@@ -18,7 +21,8 @@ from dexbench.assets.hands.spec import HandSpec, Keypoint
 
 PREFIX = "L_"
 #: Models with both a right and a left hand: pair name → (right hand, left hand).
-PAIRS = {"shadow": ("shadow", "shadow_left"), "allegro": ("allegro", "allegro_left")}
+PAIRS = {"adroit": ("adroit", "adroit_left"), "shadow": ("shadow", "shadow_left"),
+         "allegro": ("allegro", "allegro_left")}
 
 
 def _model(right: HandSpec, left: HandSpec) -> mujoco.MjSpec:
