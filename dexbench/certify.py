@@ -139,6 +139,7 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
         tid = parse_task_id(task_id)
         env = gym.make(task_id).unwrapped
         cert["object_asset"] = [o.source for o in env.task.objects]
+        cert["fingerprint"] = env.fingerprint
         best = None
         for a in range(attempts):
             seed = settings.seed + a
@@ -160,7 +161,8 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
         # A success ends the loop, so the env's episode record is the certified episode's.
         if cert["certified"] and save and tid.family in REFERENCE_FAMILIES:
             meta = {"source": CERTIFIED, "certified_from": task_id, "oracle_seed": seed,
-                    "oracle_settings": settings.to_dict(), "object_asset": cert["object_asset"]}
+                    "oracle_settings": settings.to_dict(), "object_asset": cert["object_asset"],
+                    "object_mesh": env.object_mesh}
             cert["reference"] = str(save_certified(env, trajectory, meta))
             cert["certified_task_id"] = certified_task_id(task_id)
             if index:
@@ -285,8 +287,7 @@ def oracle_report(task_ids: Sequence[str], certificates: dict[str, dict[str, Any
     oracle is seeded by (settings seed, episode seed) and attempt 0 is settings seed 0).
 
     Only default-settings certificates qualify; a task without one raises `ValueError`."""
-    from dexbench.evaluation.runner import normalise_task_ids, run_config
-    from dexbench.evaluation.summary import summarise
+    from dexbench.evaluation.runner import make_report, normalise_task_ids, run_config
 
     ids = normalise_task_ids(task_ids)
     default = OracleSettings().to_dict()
@@ -299,8 +300,7 @@ def oracle_report(task_ids: Sequence[str], certificates: dict[str, dict[str, Any
             raise ValueError(f"{tid}: certified with non-default oracle settings; `--policy "
                              "oracle` means the defaults: re-certify without overrides")
         records.append(cert["first_record"])
-    config = run_config(ids, "oracle", 1, 0, {}, suite, None)
-    return {"config": config, "episodes": records, "summary": summarise(records)}
+    return make_report(run_config(ids, "oracle", 1, 0, {}, suite, None), records)
 
 
 # ---------------------------------------------------------------- committed summaries
@@ -322,6 +322,7 @@ def publish(name: str, certificates: Iterable[dict[str, Any]], path: Path | None
             "attempts": len(cert.get("attempts", [])),
             "wall_time_s": round(float(cert.get("wall_time_s", math.nan)), 1),
             "object_asset": cert.get("object_asset"),
+            "fingerprint": cert.get("fingerprint"),
             "metrics": {k: round(float(metrics[k]), 4) for k in SUMMARY_METRICS
                         if k in metrics and metrics[k] is not None},
             "error": cert.get("error"),
@@ -346,5 +347,5 @@ def certificate_for(task_id: str, directory: Path | None = None) -> dict[str, An
             continue
         entry = doc.get("tasks", {}).get(task_id)
         if entry is not None:
-            return {**entry, "published_in": path.name}
+            return {**entry, "published_in": path.name, "stale": doc.get("stale")}
     return None

@@ -193,7 +193,8 @@ def test_fresh_process_load_is_cheap(procedural_assets: dict[str, ObjectAsset]) 
 
 
 def test_concurrent_builders_share_one_entry(tmp_path: Path) -> None:
-    env = {**os.environ, "DEXBENCH_CACHE": str(tmp_path)}
+    # The shipped asset off: this is about the cache that builds it.
+    env = {**os.environ, "DEXBENCH_CACHE": str(tmp_path), "DEXBENCH_SHIPPED": "0"}
     code = "from dexbench.assets.objects import load_object; load_object('mug', data_root=None)"
     procs = [subprocess.Popen([sys.executable, "-c", code], env=env) for _ in range(2)]
     assert [p.wait(timeout=60) for p in procs] == [0, 0]

@@ -14,6 +14,7 @@ import numpy as np
 import trimesh
 
 from dexbench.assets.hands.spec import HandSpec
+from dexbench.assets.objects.asset import mass_properties
 
 TIMESTEP = 0.0025  # s
 #: Solver settings of the project that produced the DexYCB-derived references (shared/README).
@@ -48,25 +49,13 @@ def _add_object(spec: mujoco.MjSpec, k: int, asset) -> None:
     name = f"object{k}"
     body = spec.worldbody.add_body(name=name, pos=[0.0, 0.3 * k, asset.rest_height])
     body.add_freejoint(name=f"{name}_free")
-    # Inertia from the collision pieces (uniform density, union treated as the sum of pieces).
-    pieces = [trimesh.load(str(p), force="mesh") for p in asset.collision_meshes]
-    volume = sum(abs(p.volume) for p in pieces)
-    density = asset.mass / max(volume, 1e-9)
-    mesh = trimesh.util.concatenate(pieces)
-    mesh.density = density
-    props = mesh.mass_properties
+    # Inertia of the collision pieces (uniform density), computed once when the asset was built.
+    inertia = asset.inertia or mass_properties(
+        [trimesh.load(str(p), force="mesh") for p in asset.collision_meshes], asset.mass)
     body.explicitinertial = True
     body.mass = float(asset.mass)
-    body.ipos = np.asarray(props.center_mass, dtype=float)
-    inertia = np.asarray(props.inertia, dtype=float) * asset.mass / max(props.mass, 1e-12)
-    body.fullinertia = [
-        inertia[0, 0],
-        inertia[1, 1],
-        inertia[2, 2],
-        inertia[0, 1],
-        inertia[0, 2],
-        inertia[1, 2],
-    ]
+    body.ipos = list(inertia["com"])
+    body.fullinertia = list(inertia["fullinertia"])
     # Explicit unit scale: hand models set mesh scale defaults (Adroit: 0.001) that must not
     # apply to object meshes, which are in metres.
     vis = spec.add_mesh(name=f"{name}_visual", file=str(asset.visual_mesh), scale=[1, 1, 1])
@@ -142,6 +131,13 @@ def build_scene(hand: HandSpec, objects: Sequence, extras: Callable[[mujoco.MjSp
 
     ``extras(spec)`` may add family-specific elements (a belt, a container stand) before compiling.
     """
+    model = scene_spec(hand, objects, extras).compile()
+    return model, scene_index(model, hand, len(objects))
+
+
+def scene_spec(hand: HandSpec, objects: Sequence,
+               extras: Callable[[mujoco.MjSpec], None] | None = None) -> mujoco.MjSpec:
+    """The uncompiled scene of `build_scene` (its MJCF text is part of the task fingerprint)."""
     spec = hand.model()  # the hand's own spec is the base: its defaults and assets stay intact
     spec.modelname = f"dexbench_{hand.name}"
     opt = spec.option
@@ -191,11 +187,10 @@ def build_scene(hand: HandSpec, objects: Sequence, extras: Callable[[mujoco.MjSp
         _add_object(spec, k, asset)
     if extras is not None:
         extras(spec)
-    model = spec.compile()
-    return model, _index(model, hand, len(objects))
+    return spec
 
 
-def _index(model: mujoco.MjModel, hand: HandSpec, n_objects: int) -> SceneIndex:
+def scene_index(model: mujoco.MjModel, hand: HandSpec, n_objects: int) -> SceneIndex:
     jid = [model.joint(j).id for j in hand.joints]
     servos = [model.actuator(f"A_{j}").id for j in hand.servos]
     n_kp = len(hand.keypoints)

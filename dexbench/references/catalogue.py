@@ -86,6 +86,13 @@ def write_index(folder: Path, rows: list[dict]) -> Path:
     return path
 
 
+#: The object mesh each reference source is defined with (`dexbench.assets.objects.load_object`):
+#: built-in references are made on DexBench's procedural meshes, human demonstrations on the
+#: real scans (certified references record their own in ``meta["object_mesh"]``).
+SOURCE_MESH = {BUILTIN: "procedural", BUILTIN_CARRY: "procedural", "dexycb": "ycb",
+               "dexycb_raw": "ycb", "tcdm": "grab", "certified": "ycb"}
+
+
 def hands_for(entry: ReferenceEntry) -> tuple[str, ...]:
     """The hands a reference can be retargeted to: every hand when it has keypoints, else Adroit
     (families narrow this further, see `dexbench.registry.RULES`)."""
@@ -108,12 +115,13 @@ def find(object_short: str, name: str) -> ReferenceEntry:
     )
 
 
-def load(entry: ReferenceEntry) -> Reference:
-    """Load (or generate, for built-ins) the reference of ``entry``."""
+def load(entry: ReferenceEntry, mesh: str = "procedural") -> Reference:
+    """Load the reference of ``entry`` (built-ins: the shipped one for ``mesh="procedural"``, else
+    generated on the ``mesh`` kind of object; see `dexbench.references.synthetic`)."""
     if entry.source in (BUILTIN, BUILTIN_CARRY):
         from dexbench.references.synthetic import builtin_reference
 
-        return builtin_reference(entry.object, entry.name)
+        return builtin_reference(entry.object, entry.name, mesh=mesh)
     if entry.source == "dexycb":
         from dexbench.references.vividex import load_vividex_cached
 

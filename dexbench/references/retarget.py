@@ -24,6 +24,7 @@ cached on disk per (source keypoints, hand and its version, retargeter version, 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import time
 from dataclasses import dataclass, replace
@@ -286,27 +287,98 @@ def _digest(*arrays: np.ndarray) -> str:
     return h.hexdigest()[:32]
 
 
-def retarget_reference(ref: Reference, hand: HandSpec, penetration: bool = False) -> RetargetResult:
-    """Retarget ``ref`` onto ``hand`` (mirrored first if the sides differ); cached on disk."""
+def _digest32(a: np.ndarray) -> str:
+    """Digest of an array at float32 precision: equal for inputs that differ by a few ulps."""
+    return hashlib.sha256(np.ascontiguousarray(a, dtype=np.float32).tobytes()).hexdigest()[:32]
+
+
+def retarget_reference(ref: Reference, hand: HandSpec, penetration: bool = False,
+                       shipped_as: str | None = None) -> RetargetResult:
+    """Retarget ``ref`` onto ``hand`` (mirrored first if the sides differ); cached on disk.
+
+    The joint trajectory is rounded to float32 (keypoints follow by forward kinematics), which is
+    how shipped trajectories are stored. ``shipped_as``: the name of a built-in reference's
+    shipped trajectory (``retarget/<shipped_as>-<hand>.npz``, `dexbench.assets.shipped`), used
+    when it was made from the same source keypoints (at float32 precision) and settings.
+    """
+    from dexbench.assets import shipped
     from dexbench.assets.cache import build_once
 
     source, _ = source_keypoints(ref, hand.side)
-    key = {"kind": "retarget", "version": RETARGET_VERSION, "hand": hand.name,
-           "hand_version": hand.version, "source": _digest(source),
+    settings = {"kind": "retarget", "version": RETARGET_VERSION, "hand": hand.name,
+                "hand_version": hand.version, "alpha": ALPHA,
+                "weights": (TIP_WEIGHT, WRIST_WEIGHT, AUX_WEIGHT)}
+    if shipped_as is not None and not penetration:
+        path = shipped.lookup(shipped_retarget_name(shipped_as, hand.name),
+                              {**settings, "source32": _digest32(source)})
+        if path is not None:
+            with np.load(path, allow_pickle=False) as z:
+                return _finish(hand, source, z["qpos"], 0.0)
+    key = {**settings, "source": _digest(source),
            "objects": _digest(ref.object_pos, ref.object_quat) if penetration else None,
-           "alpha": ALPHA, "weights": (TIP_WEIGHT, WRIST_WEIGHT, AUX_WEIGHT),
            "mujoco": mujoco.__version__}
 
     def build(folder: Path) -> dict:
         pieces = _object_pieces(ref) if penetration else None
         res = Retargeter(hand, penetration=penetration).solve(source, pieces)
-        np.savez(folder / "retarget.npz", qpos=res.qpos, keypoints=res.keypoints,
-                 tip_error=res.tip_error, seconds=res.seconds)
+        np.savez(folder / "retarget.npz", qpos=res.qpos.astype(np.float32), seconds=res.seconds)
         return {"hand": hand.name, "frames": len(res.qpos), "seconds": res.seconds}
 
     entry, _ = build_once("retarget", key, build)
-    with np.load(entry / "retarget.npz") as z:
-        return RetargetResult(z["qpos"], z["keypoints"], z["tip_error"], float(z["seconds"]))
+    with np.load(entry / "retarget.npz", allow_pickle=False) as z:
+        qpos32, seconds = z["qpos"], float(z["seconds"])
+    if shipped_as is not None and _RECORDERS:
+        _RECORDERS[-1](shipped_as, hand, ref, qpos32)
+    return _finish(hand, source, qpos32, seconds)
+
+
+#: Callbacks ``(shipped_as, hand, ref, qpos32)`` told of every built-in trajectory computed here
+#: (the shipped-data builder, `dexbench.tasks.ship`, records them).
+_RECORDERS: list = []
+
+
+@contextlib.contextmanager
+def recording(callback):
+    """Within the block, ``callback`` sees every built-in trajectory not served from shipped data."""
+    _RECORDERS.append(callback)
+    try:
+        yield
+    finally:
+        _RECORDERS.remove(callback)
+
+
+def shipped_retarget_name(shipped_as: str, hand: str) -> str:
+    """The shipped file of a built-in reference's trajectory for ``hand``."""
+    return f"retarget/{shipped_as}-{hand}.npz"
+
+
+def shipped_retarget_key(ref: Reference, hand: HandSpec) -> dict:
+    """What a shipped trajectory was made from (the builder writes it beside the file)."""
+    source, _ = source_keypoints(ref, hand.side)
+    return {"kind": "retarget", "version": RETARGET_VERSION, "hand": hand.name,
+            "hand_version": hand.version, "alpha": ALPHA,
+            "weights": (TIP_WEIGHT, WRIST_WEIGHT, AUX_WEIGHT), "source32": _digest32(source)}
+
+
+def _finish(hand: HandSpec, source: np.ndarray, qpos32: np.ndarray, seconds: float) -> RetargetResult:
+    """A result from a float32 joint trajectory: keypoints by forward kinematics, tip errors."""
+    rt = _retargeter(hand)
+    qpos = np.asarray(qpos32, dtype=np.float32).astype(np.float64)
+    keypoints = rt.forward(qpos)
+    targets = rt.targets(np.asarray(source, float))
+    tip_err = np.linalg.norm(keypoints[:, 1:] - targets[:, 1 : rt.n_track], axis=2)
+    return RetargetResult(qpos, keypoints, tip_err, seconds)
+
+
+_RETARGETERS: dict[tuple[str, int], Retargeter] = {}
+
+
+def _retargeter(hand: HandSpec) -> Retargeter:
+    """One `Retargeter` per hand (name, version) in this process (its model is built once)."""
+    key = (hand.name, hand.version)
+    if key not in _RETARGETERS:
+        _RETARGETERS[key] = Retargeter(hand)
+    return _RETARGETERS[key]
 
 
 def _object_pieces(ref: Reference) -> list:
@@ -338,16 +410,16 @@ def _object_pieces(ref: Reference) -> list:
     return out
 
 
-def for_hand(ref: Reference, hand: HandSpec) -> Reference:
+def for_hand(ref: Reference, hand: HandSpec, shipped_as: str | None = None) -> Reference:
     """``ref`` with ``robot_qpos`` / ``robot_keypoints`` for ``hand`` (retargeted when missing).
 
     A demonstration of the other side is mirrored first (the returned reference is the mirrored
-    one, so objects and goals match what the hand does).
+    one, so objects and goals match what the hand does). ``shipped_as``: see `retarget_reference`.
     """
     if hand.name in ref.robot_qpos and hand.name in ref.robot_keypoints:
         return ref
     if hand.parts:  # two hands: each follows the demonstration hand of its side
-        results = [retarget_reference(ref, part) for part in hand.parts]
+        results = [retarget_reference(ref, part, shipped_as=shipped_as) for part in hand.parts]
         out = ref.copy()
         out.robot_qpos = {**out.robot_qpos, hand.name: np.concatenate([r.qpos for r in results], 1)}
         out.robot_keypoints = {**out.robot_keypoints,
@@ -355,8 +427,18 @@ def for_hand(ref: Reference, hand: HandSpec) -> Reference:
         return out
     _, side = source_keypoints(ref, hand.side)
     if side != hand.side:
-        ref = mirrored(ref)
-    res = retarget_reference(ref, hand)
+        from dexbench.assets.hands.adroit import MIRROR_OF
+
+        twin = MIRROR_OF.get(hand.name)
+        flipped = mirrored(ref)
+        if twin in ref.robot_qpos and twin in ref.robot_keypoints:
+            # ``hand`` is the exact mirror image of ``twin`` (FK(hand, q) = S · FK(twin, q)): the
+            # twin's own joint trajectory reproduces the mirrored demonstration, no solve needed.
+            flipped.robot_qpos = {hand.name: ref.robot_qpos[twin].copy()}
+            flipped.robot_keypoints = {hand.name: ref.robot_keypoints[twin] * np.array([-1.0, 1, 1])}
+            return flipped
+        ref = flipped
+    res = retarget_reference(ref, hand, shipped_as=shipped_as)
     out = ref.copy()
     out.robot_qpos = {**out.robot_qpos, hand.name: res.qpos}
     out.robot_keypoints = {**out.robot_keypoints, hand.name: res.keypoints}

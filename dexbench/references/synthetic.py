@@ -153,14 +153,15 @@ def _keypoints(model: mujoco.MjModel, qadr: np.ndarray, sites: np.ndarray,
     return out
 
 
-def demonstrate(object_short: str, p: GraspParams, physical_only: bool = False) -> Reference:
+def demonstrate(object_short: str, p: GraspParams, physical_only: bool = False,
+                mesh: str = "procedural") -> Reference:
     """Generate the reference of ``object_short`` with grasp ``p`` (runs the physics once).
 
     When the played grasp does not carry the object at least ``MIN_CARRY`` of the intended way
     (some real meshes slip), the object motion is replaced by the ideal one — rigid with the palm
     from the end of the closing phase — and ``meta["physical"]`` is False: the task stays
     meaningful, though ``replay`` no longer reproduces it. ``physical_only`` keeps the recorded
-    motion (the grasp search scores that).
+    motion (the grasp search scores that). ``mesh``: the object mesh kind (see `load_object`).
     """
     from dexbench.assets.hands import get_hand
     from dexbench.assets.objects import load_object
@@ -169,7 +170,7 @@ def demonstrate(object_short: str, p: GraspParams, physical_only: bool = False) 
     from dexbench.tasks.relocate import RELOCATE
 
     hand = get_hand("adroit")
-    asset = load_object(object_short)
+    asset = load_object(object_short, mesh=mesh)
     model, index = build_scene(hand, [asset])
     start = np.array([START_XY[0], START_XY[1], asset.rest_height + 1e-4])
     quat = np.array([math.cos(p.yaw / 2), 0.0, 0.0, math.sin(p.yaw / 2)])
@@ -234,27 +235,37 @@ def grasp_for(object_short: str, mesh_source: str) -> GraspParams:
     return table.get(f"{object_short}:{mesh_source}", table.get(object_short, DEFAULT_GRASP))
 
 
-@functools.lru_cache(maxsize=64)
-def _cached(object_short: str, params: GraspParams) -> Reference:
-    from dexbench.assets.cache import build_once
-    from dexbench.assets.objects import load_object
-
-    asset = load_object(object_short)
+def reference_key(object_short: str, params: GraspParams, asset) -> dict:
+    """What a built-in reference is made from: generator, hand, env and scene versions, the
+    object asset and the grasp (no library versions: the shipped data is keyed by this)."""
     from dexbench.assets.hands import get_hand
     from dexbench.assets.scene import SCENE_VERSION
     from dexbench.tasks.env import ENV_VERSION
 
-    key = {"kind": "builtin_reference", "version": GENERATOR_VERSION, "object": object_short,
-           "hand": get_hand("adroit").version,
-           "env": ENV_VERSION, "scene": SCENE_VERSION,
-           "asset": asset.cache_key, "grasp": asdict(params), "mujoco": mujoco.__version__}
+    return {"kind": "builtin_reference", "version": GENERATOR_VERSION, "object": object_short,
+            "hand": get_hand("adroit").version, "env": ENV_VERSION, "scene": SCENE_VERSION,
+            "asset": asset.cache_key, "grasp": asdict(params)}
+
+
+@functools.lru_cache(maxsize=64)
+def _cached(object_short: str, params: GraspParams, mesh: str) -> Reference:
+    from dexbench.assets.cache import build_once
+    from dexbench.assets.objects import load_object
+
+    key = {**reference_key(object_short, params, load_object(object_short, mesh=mesh)),
+           "mujoco": mujoco.__version__}
 
     def build(folder: Path) -> dict:
-        demonstrate(object_short, params).save(folder / "reference.npz")
+        demonstrate(object_short, params, mesh=mesh).save(folder / "reference.npz")
         return {"object": object_short}
 
     entry, _ = build_once("references", key, build)
     return Reference.load(entry / "reference.npz")
+
+
+def shipped_name(object_short: str, variant: str) -> str:
+    """The shipped file of a built-in reference (`dexbench.assets.shipped`)."""
+    return f"references/{variant}-{object_short}.npz"
 
 
 #: Built-in carry variants: reference name → carry direction added to the grasp's (rad). The
@@ -263,22 +274,33 @@ def _cached(object_short: str, params: GraspParams) -> Reference:
 CARRY_VARIANTS = {"builtin": 0.0, "builtin_far": math.pi / 2, "builtin_opposite": math.pi}
 
 
-def builtin_reference(object_short: str, variant: str = "builtin") -> Reference:
-    """The built-in reference of an object (``variant`` from `CARRY_VARIANTS`), generated once
-    and cached."""
+def builtin_reference(object_short: str, variant: str = "builtin",
+                      mesh: str = "procedural") -> Reference:
+    """The built-in reference of an object (``variant`` from `CARRY_VARIANTS`) on the ``mesh``
+    kind: the shipped one for procedural meshes, else generated here once and cached."""
+    from dexbench.assets import shipped
     from dexbench.assets.objects import load_object
 
-    source = load_object(object_short).source
-    grasp = grasp_for(object_short, source)
+    asset = load_object(object_short, mesh=mesh)
+    grasp = grasp_for(object_short, asset.source)
     if CARRY_VARIANTS[variant]:
         grasp = replace(grasp, goal_angle=grasp.goal_angle + CARRY_VARIANTS[variant])
-    return _cached(object_short, grasp).copy()
+    path = shipped.lookup(shipped_name(object_short, variant),
+                          reference_key(object_short, grasp, asset))
+    if path is not None:
+        return _load_shipped(str(path)).copy()
+    return _cached(object_short, grasp, asset.source).copy()
+
+
+@functools.lru_cache(maxsize=128)
+def _load_shipped(path: str) -> Reference:
+    return Reference.load(path)
 
 
 # ---------------------------------------------------------------------------- grasp search
-def evaluate_grasp(object_short: str, p: GraspParams) -> dict[str, float]:
+def evaluate_grasp(object_short: str, p: GraspParams, mesh: str = "procedural") -> dict[str, float]:
     """Score a grasp: how far the object ended from the intended goal, and how high it rose."""
-    ref = demonstrate(object_short, p, physical_only=True)
+    ref = demonstrate(object_short, p, physical_only=True, mesh=mesh)
     start = ref.object_pos[0, 0]
     final = ref.object_pos[-1, 0]
     intended = start + goal_offset(p.goal_angle)
@@ -287,7 +309,8 @@ def evaluate_grasp(object_short: str, p: GraspParams) -> dict[str, float]:
             "final_lift": float(final[2] - start[2])}
 
 
-def search_grasp(object_short: str, samples: int = 48, seed: int = 0) -> tuple[GraspParams, dict]:
+def search_grasp(object_short: str, samples: int = 48, seed: int = 0,
+                 mesh: str = "procedural") -> tuple[GraspParams, dict]:
     """Random search + local refinement over `GraspParams` (deterministic for a seed)."""
     rng = np.random.default_rng(seed)
     lo = np.array([-0.05, -0.16, -0.08, 0.4, 0.2, 0.3, -0.5, -1.3, 0.0])
@@ -301,14 +324,14 @@ def search_grasp(object_short: str, samples: int = 48, seed: int = 0) -> tuple[G
         return res["goal_error"]
 
     best_x = np.array([getattr(DEFAULT_GRASP, f) for f in fields])
-    best = evaluate_grasp(object_short, make(best_x))
+    best = evaluate_grasp(object_short, make(best_x), mesh)
     for i in range(samples):
         if i < samples // 2:
             x = lo + rng.random(len(lo)) * (hi - lo)
         else:
             x = np.clip(best_x + rng.normal(0, 0.15, len(lo)) * (hi - lo), lo, hi)
         try:
-            res = evaluate_grasp(object_short, make(x))
+            res = evaluate_grasp(object_short, make(x), mesh)
         except RuntimeError:
             continue
         if score(res) < score(best):
@@ -331,7 +354,7 @@ def main(argv: list[str] | None = None) -> None:
     table = json.loads(GRASPS_FILE.read_text()) if GRASPS_FILE.is_file() else {}
     for name in names:
         source = load_object(name).source
-        params, res = search_grasp(name, args.samples)
+        params, res = search_grasp(name, args.samples, mesh=source)
         table[name if source == "procedural" else f"{name}:{source}"] = {
             "params": asdict(params), "result": res}
         print(name, {k: round(v, 3) for k, v in res.items()}, flush=True)

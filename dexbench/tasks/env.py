@@ -24,7 +24,7 @@ import numpy as np
 from dexbench.assets.actuation import ActuatorMap
 from dexbench.assets.hands import LINK_GROUPS, HandSpec
 from dexbench.assets.hands.spec import MANO_TIPS
-from dexbench.assets.scene import build_scene
+from dexbench.assets.scene import scene_index, scene_spec
 from dexbench.contacts import Contacts, hand_object_contacts
 from dexbench.errors import ActionError, ReferenceFormatError
 from dexbench.references.ref_contacts import CONTACT_THRESHOLD, surface_queries
@@ -113,7 +113,10 @@ class DexEnv(gym.Env):
         self.n_substeps = N_SUBSTEPS
 
         _route_mujoco_warnings()
-        self.model, self.index = build_scene(task.hand, task.objects, task.family.scene)
+        self._spec = scene_spec(task.hand, task.objects, task.family.scene)
+        self.model = self._spec.compile()
+        self.index = scene_index(self.model, task.hand, len(task.objects))
+        self._fingerprint: str | None = None
         self.data = mujoco.MjData(self.model)
         self.control_dt = self.model.opt.timestep * self.n_substeps
         self._renderer = None
@@ -138,6 +141,30 @@ class DexEnv(gym.Env):
         self._on_object0_list = self._on_object0.tolist()
         self._contact_code_list = self._contact_code.tolist()
         self._no_contact = np.zeros(_N_GROUPS, dtype=bool)
+
+    # ------------------------------------------------------------------ identity
+    @property
+    def object_mesh(self) -> str:
+        """The object mesh kind of the task (``procedural``, ``ycb`` or ``grab``)."""
+        return "+".join(sorted({str(o.source) for o in self.task.objects})) or "none"
+
+    def task_config(self) -> dict:
+        """What defines this task besides its scene and reference (part of the fingerprint)."""
+        return {"task_id": self.task_id, "family": self.family.name,
+                "hand": [self.hand.name, self.hand.version], "object_mesh": self.object_mesh,
+                "horizon": self.horizon, "reward": self.reward_spec, "action_mode": self.action_mode,
+                "augment": bool(self.augment), "teleport_object": bool(self.teleport_object)}
+
+    @property
+    def fingerprint(self) -> str:
+        """Hex sha256 of the task's inputs: scene MJCF, asset bytes, reference, config
+        (`dexbench.tasks.fingerprint`); computed on first use."""
+        if self._fingerprint is None:
+            from dexbench.tasks.fingerprint import task_fingerprint
+
+            self._fingerprint = task_fingerprint(self._spec, self.reference, self.task_config())
+            self._spec = None  # not needed any more
+        return self._fingerprint
 
     # ------------------------------------------------------------------ setup
     def _prepare_reference(self) -> None:
@@ -180,6 +207,11 @@ class DexEnv(gym.Env):
         self.reference_actions = ((self.ref_targets - self._ctrl_mid) / self._ctrl_half).astype(
             np.float32
         )
+        # The reference targets are exactly what replay commands: actions are float32, so map
+        # those actions back as `step` does (absolute mode). Residual mode's zero action and the
+        # oracle's zero plan then command the same controls as replay, bit for bit, not targets
+        # 2e-8 apart that contact amplifies (to 3e-3 in 19 steps on the procedural mustard).
+        self.ref_targets = self._ctrl_mid + self.reference_actions.astype(np.float64) * self._ctrl_half
         jnt = m.dof_jntid[idx.robot_dof]
         limited = m.jnt_limited[jnt].astype(bool)
         jlo = np.where(limited, m.jnt_range[jnt, 0], -np.inf)
@@ -494,6 +526,7 @@ class DexEnv(gym.Env):
             start_object_pos=self._start_opos, failed=self._failed,
             object_points=tuple(o.surface_points for o in self.task.objects), dt=self.control_dt,
             n_hands=max(1, len(self.hand.parts)),
+            object_meshes=tuple(str(o.visual_mesh) for o in self.task.objects),
         )
 
     def episode_metrics(self) -> dict[str, float]:

@@ -34,8 +34,13 @@ def get_family(name: str):
     return getattr(importlib.import_module(module), attr)
 
 
-def load_task(task_id: str) -> Task:
-    """Resolve a task id into its family, reference, hand and object assets."""
+def load_task(task_id: str, object_mesh: str | None = None) -> Task:
+    """Resolve a task id into its family, reference, hand and object assets.
+
+    ``object_mesh``: ``procedural`` or ``ycb``; by default the mesh the reference source is defined
+    with (`catalogue.SOURCE_MESH`: built-in → procedural, DexYCB-derived → ycb, a missing scan
+    being an error).
+    """
     tid = parse_task_id(task_id)
     family = get_family(tid.family)
     rule = RULES[family.name]
@@ -59,16 +64,25 @@ def load_task(task_id: str) -> Task:
             f"{task_id!r}: {family.name} is not defined for this object/source/hand "
             f"(`dexbench list --family {family.name}` shows its tasks)"
         )
-    reference = catalogue.load(entry)
-    objects = tuple(load_object(oid) for oid in reference.object_ids)
+    builtin = entry.source in (catalogue.BUILTIN, catalogue.BUILTIN_CARRY)
+    mesh = object_mesh or catalogue.SOURCE_MESH.get(entry.source, "auto")
+    reference = catalogue.load(entry, mesh=mesh)
+    if entry.source == "certified":
+        mesh = object_mesh or reference.meta.get("object_mesh", "ycb")
+    objects = tuple(load_object(oid, mesh=mesh) for oid in reference.object_ids)
+    shipped_as = f"{entry.name}-{entry.object}"
     if family.make_reference is not None:
         extra = {"name": tid.reference} if synthetic else {}
         made = family.make_reference(reference, objects, hand, **extra)
         reference, objects = made if isinstance(made, tuple) else (made, objects)
-    return Task(str(tid), family, for_hand(reference, hand), hand, objects)
+        shipped_as = f"{family.name.lower()}-{tid.reference}-{entry.object}"
+    # Built-in tasks on the procedural meshes use the shipped joint trajectories of every hand.
+    shipped = shipped_as if builtin and mesh == "procedural" else None
+    return Task(str(tid), family, for_hand(reference, hand, shipped_as=shipped), hand, objects)
 
 
-def make_env(task_id: str, **kwargs) -> DexEnv:
-    """``gymnasium.make`` entry point: ``kwargs`` go to `DexEnv` (reward, action_mode, ...)."""
-    task = load_task(task_id)
+def make_env(task_id: str, object_mesh: str | None = None, **kwargs) -> DexEnv:
+    """``gymnasium.make`` entry point: ``object_mesh`` picks the object meshes (`load_task`); the
+    other ``kwargs`` go to `DexEnv` (reward, action_mode, ...)."""
+    task = load_task(task_id, object_mesh=object_mesh)
     return (task.family.env_class or DexEnv)(task, **kwargs)

@@ -36,6 +36,7 @@ class EpisodeRecord:
     object_points: tuple = ()  # per object, (P, 3) fixed surface samples in its frame (m)
     dt: float = 0.025  # s per frame
     n_hands: int = 1  # keypoints stack this many hands (wrist first in each)
+    object_meshes: tuple = ()  # per object, its visual mesh file (str), for shape-aware metrics
 
 
 @dataclass(frozen=True)

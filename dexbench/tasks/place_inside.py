@@ -28,13 +28,11 @@ HORIZON = 80  # manipulation steps (ViViDex)
 
 
 @functools.lru_cache(maxsize=4)
-def container_volume(name: str = CONTAINER) -> Container:
-    """The container's inner volume, from its visual mesh (object frame)."""
+def container_volume(visual_mesh: str) -> Container:
+    """The container's inner volume, from its visual mesh file (object frame, m)."""
     import trimesh
 
-    from dexbench.assets.objects import load_object
-
-    mesh = trimesh.load(str(load_object(name).visual_mesh), force="mesh")
+    mesh = trimesh.load(visual_mesh, force="mesh")
     c = container_from_mesh(np.asarray(mesh.vertices))
     return replace(c, rim_z_local=c.rim_z_local + RIM_MARGIN)
 
@@ -42,7 +40,7 @@ def container_volume(name: str = CONTAINER) -> Container:
 def place_inside_reference(base, objects, hand):
     from dexbench.assets.objects import load_object
 
-    bowl = load_object(CONTAINER)
+    bowl = load_object(CONTAINER, mesh=objects[0].source)  # the bowl's mesh kind is the task's
     cut = lift_frame(base)
     start = base.object_pos[0, 0]
     bowl_pos = np.array([start[0] + CONTAINER_OFFSET[0], start[1] + CONTAINER_OFFSET[1],
@@ -50,7 +48,7 @@ def place_inside_reference(base, objects, hand):
     rim = bowl_pos[2] + bowl.info.bounds_m[1][2]
     q = base.object_quat[cut, 0]
     above = np.array([bowl_pos[0], bowl_pos[1], rim + CARRY_HEIGHT])
-    floor = bowl_pos[2] + container_volume().floor_z_local
+    floor = bowl_pos[2] + container_volume(str(bowl.visual_mesh)).floor_z_local
     placed = np.array([bowl_pos[0], bowl_pos[1], floor + 0.005 + objects[0].rest_height])
     pos, quat = moves(base.object_pos[cut, 0], q,
                       [(above, q, CARRY), (placed, q, LOWER), (placed, q, HOLD)])
@@ -73,11 +71,13 @@ def _first_object(ref):
 
 def place_inside_episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
     return place_inside_metrics(rec.object_pos[:, 0], rec.object_pos[:, 1], rec.object_quat[:, 1],
-                                container_volume(), dt=rec.dt, failed=rec.failed)
+                                container_volume(rec.object_meshes[1]), dt=rec.dt,
+                                failed=rec.failed)
 
 
 def _step_info(env) -> dict:
-    return {"inside": inside(env._opos[0], env._opos[1], env._oquat[1], container_volume())}
+    bowl = container_volume(str(env.task.objects[1].visual_mesh))
+    return {"inside": inside(env._opos[0], env._opos[1], env._oquat[1], bowl)}
 
 
 PLACE_INSIDE = Family(

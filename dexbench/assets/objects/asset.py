@@ -41,11 +41,27 @@ class ObjectAsset:
     bounding_radius: float
     rest_height: float
     cache_key: str
+    #: ``{"com": (3,), "fullinertia": (6,)}`` (m, kg·m², object frame; MuJoCo's fullinertia
+    #: order xx yy zz xy xz yz), computed once when the asset is built; None for old cache entries.
+    inertia: Mapping[str, Any] | None = None
 
     @property
     def id(self) -> str:
         """Canonical object id (``ycb/<ycb_name>``)."""
         return self.info.id
+
+
+def mass_properties(pieces: Sequence[trimesh.Trimesh], mass: float) -> dict[str, list[float]]:
+    """Centre of mass and inertia of the union of convex ``pieces`` (treated as the sum of the
+    pieces) at uniform density with total ``mass`` (kg): ``{"com", "fullinertia"}``."""
+    volume = sum(abs(p.volume) for p in pieces)
+    mesh = trimesh.util.concatenate(list(pieces))
+    mesh.density = mass / max(volume, 1e-9)
+    props = mesh.mass_properties
+    inertia = np.asarray(props.inertia, dtype=float) * mass / max(props.mass, 1e-12)
+    return {"com": [float(v) for v in props.center_mass],
+            "fullinertia": [float(inertia[i, j]) for i, j in ((0, 0), (1, 1), (2, 2), (0, 1),
+                                                               (0, 2), (1, 2))]}
 
 
 def write_entry(
@@ -79,6 +95,7 @@ def write_entry(
         "rest_height": float(-verts[:, 2].min()),
         "bounds": np.asarray(visual.bounds).tolist(),
         "n_faces": len(visual.faces),
+        "inertia": mass_properties(pieces, float(mass)),
         **(dict(extra) if extra else {}),
     }
 
@@ -97,6 +114,7 @@ def asset_from_entry(info: ObjectInfo, entry: Path, manifest: Mapping[str, Any])
             bounding_radius=float(manifest["bounding_radius"]),
             rest_height=float(manifest["rest_height"]),
             cache_key=str(manifest["key"]),
+            inertia=manifest.get("inertia"),
         )
     except (OSError, KeyError, ValueError) as exc:
         raise AssetError(

@@ -1,4 +1,9 @@
-"""Load an object asset by name: the real YCB mesh when the data root has it, else procedural."""
+"""Load an object asset by name and mesh kind: ``procedural`` (DexBench's own meshes, shipped
+with the package), ``ycb`` (the real scans under the data root) or ``auto`` (the scan when present).
+
+The mesh is part of a task: built-in tasks use ``procedural`` unless asked otherwise, and
+DexYCB-derived tasks use ``ycb``, for which a missing scan is an error, never a fallback.
+"""
 
 from __future__ import annotations
 
@@ -9,12 +14,14 @@ from typing import Literal
 
 import trimesh
 
-from dexbench.assets.cache import build_once
+from dexbench.assets import shipped
+from dexbench.assets.cache import build_once, read_manifest
 from dexbench.assets.objects import procedural
 from dexbench.assets.objects.asset import ObjectAsset, asset_from_entry, write_entry
 from dexbench.assets.objects.catalogue import ObjectInfo, lookup
 from dexbench.assets.objects.decompose import COACD_SETTINGS, coacd_pieces, convex_hull_piece
 from dexbench.assets.objects.mesh_import import import_ycb_mesh
+from dexbench.errors import AssetError
 from dexbench.paths import cache_dir
 from dexbench.paths import data_root as default_data_root
 
@@ -54,11 +61,19 @@ def _build_procedural_entry(info: ObjectInfo, tmp: Path) -> dict:
 
 
 def build_procedural(info: ObjectInfo) -> ObjectAsset:
-    """The procedural asset of ``info`` (built once into the cache; mass = catalogue mass)."""
+    """The procedural asset of ``info``: the shipped one (`dexbench.assets.shipped`), else built
+    once into the cache (mass = catalogue mass)."""
+    key = procedural_key(info)
+    shipped_dir = shipped.lookup_dir(f"objects/{info.ycb_name}", key)
+    if shipped_dir is not None:
+        return asset_from_entry(info, shipped_dir, read_manifest(shipped_dir))
     entry, manifest = build_once(
         "objects", procedural_key(info), lambda tmp: _build_procedural_entry(info, tmp)
     )
     return asset_from_entry(info, entry, manifest)
+
+
+MESH_KINDS = ("procedural", "ycb", "auto")
 
 
 @functools.lru_cache(maxsize=256)
@@ -73,28 +88,38 @@ def load_object(
     name: str,
     data_root: Path | str | None | Literal["auto"] = "auto",
     prefer_real: bool = True,
+    mesh: str = "auto",
 ) -> ObjectAsset:
     """The asset of object ``name`` (short name, YCB name or ``ycb/...`` id).
 
-    ``data_root="auto"`` uses :func:`dexbench.paths.data_root`; ``None`` means no data. With
-    ``prefer_real`` and ``<data_root>/ycb/<ycb_name>/textured.obj`` present, the real mesh is
-    imported (contact pieces for collision when present); otherwise the procedural mesh is used.
-    Results are cached on disk and in process. GRAB objects (``grab/<name>``, ``grab_<name>``) are
-    loaded by :func:`dexbench.assets.objects.grab.load_grab_object` from ``<data_root>/tcdm_grab``.
+    ``mesh``: ``procedural`` (DexBench's meshes, shipped), ``ycb`` (the scan
+    ``<data_root>/ycb/<ycb_name>/textured.obj``, required: `AssetError` when absent) or ``auto``
+    (the scan when present and ``prefer_real``, else procedural). ``data_root="auto"`` uses
+    :func:`dexbench.paths.data_root`; ``None`` means no data. Results are cached on disk and in
+    process. GRAB objects (``grab/<name>``, ``grab_<name>``) always load the GRAB mesh
+    (:func:`dexbench.assets.objects.grab.load_grab_object`, from ``<data_root>/tcdm_grab``).
     """
     from dexbench.assets.objects.grab import load_grab_object, parse_grab_name
 
+    if mesh not in MESH_KINDS:
+        raise AssetError(f"object_mesh={mesh!r}: use one of {', '.join(MESH_KINDS)}")
     grab = parse_grab_name(name)
     if grab is not None:
         return load_grab_object(grab, data_root)
     info = lookup(name)
+    if mesh == "procedural" or (mesh == "auto" and not prefer_real):
+        return _load(info.ycb_name, None, str(cache_dir()))
     root = default_data_root() if data_root == "auto" else data_root
-    real_dir = None
-    if prefer_real and root is not None:
-        candidate = Path(root) / "ycb" / info.ycb_name
-        if (candidate / "textured.obj").is_file():
-            real_dir = str(candidate.resolve())
-    return _load(info.ycb_name, real_dir, str(cache_dir()))
+    candidate = None if root is None else Path(root) / "ycb" / info.ycb_name
+    if candidate is not None and (candidate / "textured.obj").is_file():
+        return _load(info.ycb_name, str(candidate.resolve()), str(cache_dir()))
+    if mesh == "ycb":
+        where = "no data root" if candidate is None else f"{candidate / 'textured.obj'} is missing"
+        raise AssetError(
+            f"object {info.short} needs its YCB scan ({where}): set DEXBENCH_DATA to a folder with "
+            f"ycb/{info.ycb_name}/textured.obj (shared/data layout), or use object_mesh='procedural'"
+            " for a built-in task")
+    return _load(info.ycb_name, None, str(cache_dir()))
 
 
 def clear_memory_cache() -> None:
