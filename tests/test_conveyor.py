@@ -146,6 +146,9 @@ def test_every_object_rides_at_both_extreme_speeds(obj):
             *_, info = env.step(_hold(env, k))
             xs.append(info["object_pos"])
         v = np.diff(np.array(xs)[:, 0]) / u.control_dt
+        # Measured, first step included: <= 0.3 % on the procedural meshes, <= 1.2 % on the YCB
+        # scans (sugar box). Set down upright instead of on its rest facet (`cv.rest_tilt`), the
+        # procedural banana rolled and ran 6.7 % slow in the first step.
         assert np.abs(v / speed - 1.0).max() < 0.05, (obj, speed)
     env.close()
 

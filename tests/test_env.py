@@ -81,31 +81,50 @@ def test_residual_mode_zero_action_is_replay():
     b = gym.make(TASK)
     a.reset(seed=0)
     b.reset(seed=0)
-    for k in range(1, 20):
-        oa = a.step(np.zeros(a.action_space.shape, np.float32))[0]
-        ob = b.step(b.unwrapped.reference_actions[k])[0]
-    np.testing.assert_allclose(oa, ob, atol=1e-4)
+    # Both command the same controls (`DexEnv.ref_targets` are the float32 replay actions mapped
+    # back), so the physics is the same bit for bit: exact equality, every step of the episode.
+    # (Targets 2e-8 apart, the float32 rounding of the actions, grew to 3e-3 by step 19 through
+    # the grasp contacts on the procedural mustard.)
+    for k in range(1, a.unwrapped.horizon + 1):
+        oa, ra, ta, ua, _ = a.step(np.zeros(a.action_space.shape, np.float32))
+        ob, rb, tb, ub, _ = b.step(b.unwrapped.reference_actions[k])
+        np.testing.assert_array_equal(oa, ob, err_msg=f"step {k}")
+        assert (ra, ta, ua) == (rb, tb, ub)
+        if ta or ua:
+            break
+    assert k == a.unwrapped.horizon  # replay tracks the whole reference
 
 
-def _rollout_digest(seed: int) -> str:
+def _rollout_digest(seed: int) -> tuple[str, int, str]:
+    """(digest of every observation and reward, steps, end reason) of one whole augmented episode
+    of seeded random actions, in a fresh interpreter. The episode ends when it ends (random
+    actions knock the object off track after the pre-grasp phase, at step 19-24 here) and is
+    never stepped past its end; the end itself is part of what must be reproducible."""
     code = f"""
 import gymnasium as gym, numpy as np, hashlib
 e = gym.make({TASK!r}, augment=True)
 o, _ = e.reset(seed={seed})
 h = hashlib.sha256(o.tobytes())
 rng = np.random.default_rng(0)
-for _ in range(30):
-    o, r, *_ = e.step(rng.uniform(-1, 1, e.action_space.shape).astype(np.float32))
+for k in range(1, e.unwrapped.horizon + 1):
+    o, r, term, trunc, info = e.step(rng.uniform(-1, 1, e.action_space.shape).astype(np.float32))
     h.update(o.tobytes()); h.update(np.float64(r).tobytes())
-print(h.hexdigest())
+    if term or trunc:
+        break
+print(h.hexdigest(), k, info["terminated_reason"])
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    return out.stdout.strip().splitlines()[-1]
+    digest, steps, reason = out.stdout.strip().splitlines()[-1].split()
+    return digest, int(steps), reason
 
 
-def test_bit_identical_across_processes():
-    assert _rollout_digest(3) == _rollout_digest(3)
-    assert _rollout_digest(3) != _rollout_digest(4)  # augmentation depends on the seed
+def test_bit_identical_across_processes(env):
+    first = _rollout_digest(3)
+    assert _rollout_digest(3) == first
+    # The episode ran past the pre-grasp phase and ended by a task rule (not a physics blow-up),
+    # so the digest covers manipulation frames and the off-track check, not only the first steps.
+    assert first[2] in ("off_track", "horizon") and first[1] > env.unwrapped.reference.pregrasp_step
+    assert _rollout_digest(4)[0] != first[0]  # augmentation depends on the seed
 
 
 def test_same_seed_same_trajectory_in_process():

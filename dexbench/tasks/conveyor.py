@@ -22,8 +22,10 @@ Episode: the belt speed is drawn at every ``reset`` from U[0.05, 0.083] m/s (Sou
 with the environment's ``np_random`` (``reset(seed=s)`` is reproducible bit for bit;
 ``options={"belt_speed": v}`` forces a speed). The object is placed on the belt with its origin at
 the region's entry edge (x = −0.35, y = 0, z = belt top + rest height), upright, its longer
-horizontal side along the belt (`start_quat`); during the 0.1 s settle of `DexEnv` the belt
-already runs, so at t = 0 the object rides at the belt speed, ≤ 8 mm past the edge.
+horizontal side along the belt (`start_quat`), tilted onto the facet it comes to rest on when set
+down upright (`rest_tilt`: identity for an object stable upright); during the 0.1 s settle of
+`DexEnv` the belt already runs, so at t = 0 the object rides at the belt speed, ≤ 8 mm past the
+edge.
 14 s = 560 control steps (Source 004's T); at 0.05 m/s the object needs those 14 s to cross the
 region.
 
@@ -55,6 +57,7 @@ from dataclasses import dataclass, fields
 import gymnasium as gym
 import mujoco
 import numpy as np
+import trimesh
 
 from dexbench.assets.scene import TIMESTEP, build_scene
 from dexbench.metrics.conveyor import conveyor_metrics, gripper_point, held
@@ -174,13 +177,65 @@ def start_quat(asset) -> np.ndarray:
     return np.array([1.0, 0.0, 0.0, 0.0])
 
 
+def rest_tilt(asset) -> tuple[np.ndarray, float]:
+    """How ``asset``, set down upright on a flat surface, comes to rest: the tilt (w, x, y, z; a
+    rotation about a horizontal axis, applied in the object frame before `start_quat`'s yaw) and
+    the height of its origin above the surface then (m).
+
+    Quasi-static toppling on the convex hull of the collision pieces (what touches the belt)
+    about their centre of mass (uniform density, as the scene's inertia): start on the hull facet
+    straight below the centre of mass and roll over the edge its projection lies beyond until it
+    projects inside the facet. An object stable upright (that facet is horizontal) gets the
+    identity and ``asset.rest_height``; a tilted one is lowered by what the tilt lowers its hull.
+    Measured (procedural meshes): the banana rests 14.0° tilted, the large marker 3.4°, the others
+    upright. Set down upright, the banana rolled through the whole 0.1 s settle and its origin
+    still ran 6.7 % slower than the 0.05 m/s belt over the first control step (0.11 % from its
+    rest tilt).
+    """
+    pieces = [trimesh.load(str(p), force="mesh") for p in asset.collision_meshes]
+    com = np.asarray(trimesh.util.concatenate(pieces).center_mass, dtype=float)
+    hull = trimesh.convex.convex_hull(np.vstack([p.vertices for p in pieces]))
+    tri, normal, faces = hull.triangles, hull.face_normals, hull.faces
+    down = -normal[:, 2]  # cosine between each outward facet normal and straight down
+    dist = np.einsum("ij,ij->i", normal, tri[:, 0] - com)  # centre of mass to each facet plane
+    f = int(np.argmin(np.where(down > 1e-12, dist / np.where(down > 1e-12, down, 1.0), np.inf)))
+    across = {}  # (facet, lower vertex, higher vertex) of an edge -> the facet across it
+    for (a, b), edge in zip(hull.face_adjacency.tolist(), hull.face_adjacency_edges.tolist(),
+                            strict=True):
+        u, v = sorted(edge)
+        across[a, u, v], across[b, u, v] = b, a
+    seen = set()
+    while f not in seen:  # (a revisit can only be a walk across coplanar facets: stop there)
+        seen.add(f)
+        n = normal[f]
+        proj = com - float(n @ (com - tri[f, 0])) * n
+        bary = trimesh.triangles.points_to_barycentric(tri[f][None], proj[None])[0]
+        i = int(np.argmin(bary))
+        if bary[i] >= -1e-9:
+            break
+        u, v = sorted(int(faces[f][j]) for j in range(3) if j != i)
+        f = across[f, u, v]
+    nx, ny, nz = (float(c) for c in normal[f])
+    s = math.hypot(nx, ny)
+    if s < 1e-9:  # a horizontal facet: stable upright
+        return np.array([1.0, 0.0, 0.0, 0.0]), float(asset.rest_height)
+    half = 0.5 * math.atan2(s, -nz)  # rotate the facet normal onto straight down, about n × −z
+    tilt = np.array([math.cos(half), -math.sin(half) * ny / s, math.sin(half) * nx / s, 0.0])
+    verts = np.asarray(hull.vertices)
+    drop = float((verts @ normal[f]).max()) + float(verts[:, 2].min())
+    return tilt, float(asset.rest_height) + drop
+
+
 def conveyor_reference(base: Reference, objects: tuple, hand) -> tuple[Reference, tuple]:
     """The Conveyor reference for the first object of ``base`` and ``hand`` (see module doc)."""
     asset = objects[0]
     n = EPISODE_STEPS + 1
-    start = np.array([START_X, BELT_Y, BELT_TOP + asset.rest_height])
+    tilt, height = rest_tilt(asset)
+    start = np.array([START_X, BELT_Y, BELT_TOP + height])
     pos = belt_track(start, NOMINAL_SPEED, n)[:, None]
-    quat = np.tile(start_quat(asset), (n, 1, 1))
+    q0 = np.empty(4)
+    mujoco.mju_mulQuat(q0, start_quat(asset), tilt)
+    quat = np.tile(q0, (n, 1, 1))
     q, kp = _home(hand)
     ref = Reference(
         object_ids=(base.object_ids[0],),
