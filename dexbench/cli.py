@@ -13,6 +13,18 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+EVALUATE_EPILOG = """\
+exit status:
+  0    every episode ran without error (successful or not)
+  3    some episodes failed (build error, policy error or timeout, action error, worker
+       crash or hang, physics error); the JSON and the store are still written and the
+       count is printed to stderr
+  2    usage error (bad arguments, unknown task ids, bad policy or reward spec)
+  130  interrupted (Ctrl-C)
+"""
+#: `dexbench evaluate`'s exit status when some episodes failed (EVALUATE_EPILOG).
+EXIT_FAILED_EPISODES = 3
+
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dexbench", description="DexBench: dexterous-hand benchmark")
@@ -52,7 +64,8 @@ def _parser() -> argparse.ArgumentParser:
     ab.add_argument("--action-mode", choices=("absolute", "residual"), default="residual")
     ab.add_argument("--out", type=Path, default=Path("results/ablation"))
 
-    ev = sub.add_parser("evaluate", help="run a policy on tasks and write a JSON report")
+    ev = sub.add_parser("evaluate", help="run a policy on tasks and write a JSON report",
+                        epilog=EVALUATE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     which = ev.add_mutually_exclusive_group(required=True)
     which.add_argument("--task", action="append", metavar="ID", help="task id (repeatable)")
     which.add_argument("--suite", metavar="NAME",
@@ -189,7 +202,9 @@ def _cmd_info(args: argparse.Namespace) -> int:
             ("observation size", str(env.observation_space.shape[0])),
             ("success", env.family.success_text),
             ("default reward", env.family.default_reward),
-            ("certified", _certificate_text(str(tid))),
+            ("object mesh", env.object_mesh),
+            ("fingerprint", env.fingerprint),
+            ("certified", _certificate_text(str(tid), env.fingerprint)),
         ]
     finally:
         env.close()
@@ -199,12 +214,15 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
-def _certificate_text(task_id: str) -> str:
+def _certificate_text(task_id: str, fingerprint: str | None = None) -> str:
     from dexbench.certify import certificate_for
 
     cert = certificate_for(task_id)
     if cert is None:
         return "no (no published certificate lists this task: `dexbench certify --tasks ID`)"
+    if cert.get("stale") or (fingerprint and cert.get("fingerprint") not in (None, fingerprint)):
+        why = cert.get("stale") or "the task's fingerprint differs from the certified one"
+        return f"STALE — {why} ({cert['published_in']})"
     m = cert.get("metrics", {})
     margin = ", ".join(f"{k} {m[k]:.2f}" for k in ("final_distance_cm", "E_o_cm", "SR_o", "ADD_AUC")
                        if k in m)
@@ -265,12 +283,14 @@ def _fmt(value: Any, digits: int = 2) -> str:
 
 
 def _progress(rec: dict[str, Any]) -> None:
+    from dexbench.evaluation.summary import is_failed
+
     m = rec["metrics"]
     line = (f"{rec['task_id']}  seed={rec['seed']}  SR10={_fmt(m.get('SR10'), 0)}  "
             f"final_dist={_fmt(m.get('final_distance_cm'), 1)} cm  steps={rec['steps']}  "
             f"({rec['terminated_reason']})")
-    if rec["error"] is not None:
-        line += f"  FAILED: {rec['error']}"
+    if is_failed(rec):
+        line += f"  FAILED: {rec['error'] or rec['terminated_reason']}"
     print(line, flush=True)
 
 
@@ -338,7 +358,22 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         md = Path(path).with_suffix(".md")
         md.write_text(markdown_table(result["summary"]) + "\n")
         print(f"\nwrote {path} and {md}")
-    return 0
+    return _evaluate_status(result)
+
+
+def _evaluate_status(result: dict[str, Any]) -> int:
+    """0, or `EXIT_FAILED_EPISODES` with a one-line count on stderr when episodes failed."""
+    from collections import Counter
+
+    from dexbench.evaluation.summary import is_failed
+
+    failed, total = result["summary"]["failed_episodes"], len(result["episodes"])
+    if not failed:
+        return 0
+    reasons = Counter(str(r["terminated_reason"]) for r in result["episodes"] if is_failed(r))
+    detail = ", ".join(f"{n} {why}" for why, n in sorted(reasons.items()))
+    print(f"dexbench: {failed} of {total} episodes failed ({detail})", file=sys.stderr)
+    return EXIT_FAILED_EPISODES
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
@@ -368,7 +403,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
         suite = f", suite {run['suite']['name']} v{run['suite']['version']}" if run["suite"] else ""
         note = "" if len(episodes) >= expected else f" (incomplete: {len(episodes)} of {expected})"
         print(f"Run {run_id} of {path.name}: policy `{run['policy']}`{suite}, seed {run['seed']}, "
-              f"{run['episodes']} episode(s) per task, {run['created']}{note}\n")
+              f"{run['episodes']} episode(s) per task, {run['created']}{note}")
+        print(_provenance_text(run.get("provenance"), episodes) + "\n")
         if not episodes:
             print("(no episodes stored yet)")
             return 0
@@ -389,10 +425,46 @@ def _cmd_report(args: argparse.Namespace) -> int:
         cfg = data.get("config", {})
         if cfg:
             print(f"{path.name}: policy `{cfg.get('policy')}`, seed {cfg.get('seed')}, "
-                  f"{cfg.get('episodes')} episode(s) per task\n")
+                  f"{cfg.get('episodes')} episode(s) per task")
+            print(_provenance_text(cfg.get("provenance"), data.get("episodes", [])) + "\n")
     print(markdown_table(summary))
     print("\nmean [95% bootstrap CI over episodes, 2000 resamples, seed 0]")
     return 0
+
+
+def _provenance_text(prov: Any, episodes: Sequence[dict[str, Any]]) -> str:
+    """A few lines on where a result came from: versions, commit, CPU, task fingerprints."""
+    if not isinstance(prov, dict):
+        return "provenance: none recorded (a result from before dexbench recorded it)"
+    commit = prov.get("git_commit")
+    where = f"git {commit[:12]}{', dirty' if prov.get('git_dirty') else ''}" if commit \
+        else "not a git checkout"
+    py = prov.get("python") or {}
+    versions = ", ".join(f"{k} {v or '-'}" for k, v in (prov.get("packages") or {}).items())
+    cpu = prov.get("cpu") or {}
+    threads = ", ".join(f"{k.split('_')[0]}={v or '-'}" for k, v in (prov.get("threads") or {}).items())
+    return "\n".join([
+        f"provenance: dexbench {prov.get('dexbench_version')} ({where}); "
+        f"{py.get('implementation')} {py.get('version')}; {prov.get('os')}",
+        f"  versions: {versions}",
+        f"  CPU: {cpu.get('model')} ({cpu.get('machine')}, {cpu.get('count')} cores; "
+        f"{' '.join(cpu.get('flags') or []) or 'no SIMD flags known'}); threads {threads}",
+        f"  tasks: {_fingerprint_text(prov, episodes)}"])
+
+
+def _fingerprint_text(prov: dict[str, Any], episodes: Sequence[dict[str, Any]]) -> str:
+    from collections import Counter
+
+    from dexbench.evaluation.provenance import tasks_info
+
+    tasks = tasks_info(episodes)
+    for tid, block in (prov.get("tasks") or {}).items():  # a JSON report's own block first
+        if isinstance(block, dict):
+            tasks[tid] = {**tasks.get(tid, {}), **{k: v for k, v in block.items() if v is not None}}
+    known = sum(b.get("fingerprint") is not None for b in tasks.values())
+    meshes = Counter(str(b.get("object_mesh")) for b in tasks.values() if b.get("object_mesh"))
+    mesh_text = ", ".join(f"{n} {m}" for m, n in sorted(meshes.items())) or "unknown"
+    return f"{known} of {len(tasks)} fingerprinted; object meshes: {mesh_text}"
 
 
 def _cmd_data(args: argparse.Namespace) -> int:

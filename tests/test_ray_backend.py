@@ -126,7 +126,12 @@ def test_ray_cli_starts_a_local_instance(tmp_path, reference_random):
                           *[a for t in TASKS for a in ("--task", t)], "--episodes", "3",
                           "--policy", "random", "--workers", "2", "--backend", "ray",
                           "--json", str(out)], capture_output=True, text=True, timeout=300, env=env)
-    assert res.returncode == 0, res.stderr
+    # Exit 3 = some episodes failed; random actions can make the physics unstable (recorded as
+    # physics_error episodes), which is the only failure accepted here.
+    failed = [e for e in read_json(out)["episodes"] if e["terminated_reason"] in
+              ("build_error", "policy_error", "policy_timeout", "action_error", "worker_crash",
+               "worker_hung")]
+    assert res.returncode in (0, 3) and not failed, res.stderr
     print(f"CLI with its own local Ray instance: {time.perf_counter() - t0:.1f} s")
     assert res.stdout.count("seed=") == 6
     _assert_same_episodes(read_json(out)["episodes"], reference_random["episodes"])

@@ -57,8 +57,8 @@ def _assert_same_episodes(got: list[dict], want: list[dict]) -> None:
     """Episode for episode, in order: everything but the wall time."""
     assert [(e["task_id"], e["seed"]) for e in got] == [(e["task_id"], e["seed"]) for e in want]
     for g, w in zip(got, want, strict=True):
-        for key in ("steps", "terminated_reason", "error"):
-            assert g[key] == w[key], (g["task_id"], g["seed"], key)
+        for key in ("steps", "terminated_reason", "error", "fingerprint", "object_mesh"):
+            assert g.get(key) == w.get(key), (g["task_id"], g["seed"], key)
         assert _same(float(g["return"]), float(w["return"])), (g["task_id"], g["seed"])
         assert set(g["metrics"]) == set(w["metrics"])
         for k in w["metrics"]:
@@ -192,7 +192,11 @@ def test_sigkill_then_resume_matches_uninterrupted(tmp_path, reference_random):
 
     out = tmp_path / "resumed.json"
     res = _cli(*args, "--resume", "--json", str(out))
-    assert res.returncode == 0, res.stderr
+    # exit 3 when an episode failed: the random policy makes the physics blow up (physics_error)
+    n_failed = reference_random["summary"]["failed_episodes"]
+    assert res.returncode == (3 if n_failed else 0), res.stderr
+    if n_failed:
+        assert f"{n_failed} of 6 episodes failed" in res.stderr
     assert f"resuming: {len(before)} of 6 episodes already in the store" in res.stdout
     assert res.stdout.count("seed=") == 6 - len(before)  # only the missing ones ran
     resumed = read_json(out)

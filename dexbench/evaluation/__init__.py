@@ -1,6 +1,7 @@
 """Evaluation: run policies on tasks and summarise the metrics (`evaluate`, `write_json`), the
-SQLite results store (`ResultsStore`), worker processes (``evaluate(..., workers=N)``) and
-bootstrap summaries (`summarise`, `markdown_table`)."""
+SQLite results store (`ResultsStore`), worker processes (``evaluate(..., workers=N)``),
+bootstrap summaries (`summarise`, `markdown_table`, `is_failed`) and the provenance of a result
+(`dexbench.evaluation.provenance`)."""
 
 from dexbench.evaluation.runner import (
     SUMMARY_KEYS,
@@ -15,10 +16,10 @@ from dexbench.evaluation.runner import (
     write_json,
 )
 from dexbench.evaluation.store import ResultsStore, policy_hash
-from dexbench.evaluation.summary import bootstrap_ci, markdown_table
+from dexbench.evaluation.summary import bootstrap_ci, is_failed, markdown_table
 
 __all__ = [
-    "SUMMARY_KEYS", "ConsoleProgress", "ResultsStore", "bootstrap_ci", "evaluate",
+    "SUMMARY_KEYS", "ConsoleProgress", "ResultsStore", "bootstrap_ci", "evaluate", "is_failed",
     "markdown_table", "normalise_task_ids", "policy_hash", "read_json", "run_episode", "summarise",
     "task_info", "to_jsonable", "write_json",
 ]

@@ -19,11 +19,12 @@ sends nothing for longer than the episode deadline (`episode_deadline`: ``episod
 SIGALRM blocked, where the per-step timeout cannot reach it: the parent kills it, fails that
 episode with reason ``worker_hung`` and gives the rest of its chunk to a fresh worker. The
 deadline runs from the worker's "episode starts" message (after its env is built, so a cold
-asset cache is never mistaken for a hang) to the episode's record. An exception outside an
-episode (the policy or an env cannot be built) stops the evaluation with `WorkerError`, as it
-would without workers. Workers are started with ``spawn``, which imports the main module in
-each: a script calling ``evaluate(workers=N)`` needs the usual ``if __name__ == "__main__":``
-guard (the error says so).
+asset cache is never mistaken for a hang) to the episode's record. A task whose env cannot be
+built (`make_env` raises) fails each of its episodes with reason ``build_error`` (the worker
+tries each task once), as it would without workers. Any other exception outside an episode (the
+policy cannot be loaded) stops the evaluation with `WorkerError`. Workers are started with
+``spawn``, which imports the main module in each: a script calling ``evaluate(workers=N)`` needs
+the usual ``if __name__ == "__main__":`` guard (the error says so).
 
 The worker side (`EpisodeRunner`: the policy, the env cache, one episode) and the parent-side
 pieces (`plan_chunks`, `episode_deadline`, `failed_record`) are shared with the Ray backend
@@ -33,7 +34,6 @@ pieces (`plan_chunks`, `episode_deadline`, `failed_record`) are shared with the 
 from __future__ import annotations
 
 import heapq
-import math
 import os
 import queue
 import time
@@ -43,6 +43,7 @@ from contextlib import contextmanager
 from typing import Any
 
 from dexbench.errors import DexBenchError
+from dexbench.evaluation.runner import build_error_record, failed_record, open_env
 
 #: Cost of building an env, in episodes, for chunk planning (a built-in task's env builds in 0.1–0.3 s,
 #: a replay episode takes 0.2–1.6 s; a cold asset cache makes builds far slower).
@@ -120,17 +121,6 @@ def episode_deadline(horizon: int, step_timeout_s: float | None,
     return float(step_timeout_s) * horizon + STEP_MARGIN_S * horizon + EPISODE_MARGIN_S
 
 
-def failed_record(tid: str, seed: int, reason: str, error: str) -> dict[str, Any]:
-    """The record of an episode that has no env-side record (its worker died or hung)."""
-    from dexbench.evaluation.summary import SUCCESS_KEYS, SUMMARY_KEYS
-
-    metrics = {key: math.nan for key in SUMMARY_KEYS}
-    metrics.update({key: 0.0 for key in (*SUCCESS_KEYS, "success")})
-    return {"task_id": tid, "seed": int(seed), "steps": 0, "return": math.nan,
-            "wall_time_s": math.nan, "terminated_reason": reason, "metrics": metrics,
-            "error": error}
-
-
 def crash_record(tid: str, seed: int, why: str) -> dict[str, Any]:
     return failed_record(tid, seed, "worker_crash",
                          f"the worker process died ({why}) during this episode")
@@ -144,7 +134,8 @@ def hung_record(tid: str, seed: int, seconds: float) -> dict[str, Any]:
 # ---------------------------------------------------------------- the worker
 class EpisodeRunner:
     """The worker side of both backends: the policy loaded from its spec, the last
-    `ENV_CACHE_SIZE` envs (one per task) and `run` for one episode."""
+    `ENV_CACHE_SIZE` envs (one per task), the build errors of the tasks whose env could not be
+    built (each tried once) and `run` for one episode."""
 
     def __init__(self, policy_spec: str, env_kwargs: dict[str, Any],
                  step_timeout_s: float | None) -> None:
@@ -154,16 +145,21 @@ class EpisodeRunner:
         self.env_kwargs = dict(env_kwargs)
         self.step_timeout_s = step_timeout_s
         self.envs: dict[str, Any] = {}
+        self.build_errors: dict[str, str] = {}
 
     def prepare(self, tid: str) -> int:
-        """Build (or reuse) the env of ``tid``; its horizon (the episode's most steps)."""
-        from dexbench.tasks.factory import make_env
-
+        """Build (or reuse) the env of ``tid``; its horizon (the episode's most steps), 0 when it
+        cannot be built (`run` then gives build error records)."""
+        if tid in self.build_errors:
+            return 0
         env = self.envs.pop(tid, None)
         if env is None:
             while len(self.envs) >= ENV_CACHE_SIZE:
                 self.envs.pop(next(iter(self.envs))).close()
-            env = make_env(tid, **self.env_kwargs)
+            env, error = open_env(tid, self.env_kwargs)
+            if env is None:
+                self.build_errors[tid] = error or "build_error"
+                return 0
         self.envs[tid] = env  # most recently used last
         return int(env.horizon)
 
@@ -173,6 +169,8 @@ class EpisodeRunner:
 
         if tid not in self.envs:
             self.prepare(tid)
+        if tid in self.build_errors:
+            return build_error_record(tid, seed, self.build_errors[tid])
         return run_episode(self.envs[tid], self.policy, seed, self.step_timeout_s)
 
     def close(self) -> None:

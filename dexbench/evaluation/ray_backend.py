@@ -15,8 +15,9 @@ the env: no deadline, so a cold asset cache is not a hang), then ``run(task, see
 episode) — and yields every record as it arrives, so `evaluate` stores it and reports progress
 at once. An actor that dies during an episode fails it as ``worker_crash``; one whose episode
 overruns `episode_deadline` is killed and the episode failed as ``worker_hung``; either way a
-fresh actor gets the rest of the chunk. An exception outside an episode (the policy or an env
-cannot be built) stops the evaluation with `WorkerError`.
+fresh actor gets the rest of the chunk. A task whose env cannot be built fails each of its
+episodes with reason ``build_error`` (`EpisodeRunner`); any other exception outside an episode
+(the policy cannot be loaded) stops the evaluation with `WorkerError`.
 
 On a cluster of other machines, each node needs dexbench and its dependencies installed (the
 same version), the shared data under the same ``DEXBENCH_DATA`` and a ``file.py:attr`` policy at
@@ -233,7 +234,7 @@ def run_ray(jobs: Sequence[Job], policy_spec: str, env_kwargs: dict[str, Any], w
                 slot = by_ref.pop(ref)
                 try:
                     value = ray.get(ref)
-                except RayTaskError as exc:  # outside an episode: the policy or an env failed
+                except RayTaskError as exc:  # outside an episode: the policy failed to load
                     cause = exc.cause if getattr(exc, "cause", None) is not None else exc
                     raise WorkerError(f"Ray worker: {type(cause).__name__}: {cause}",
                                       str(exc)) from None

@@ -4,7 +4,10 @@ Episode i of a task uses seed ``seed + i``. A policy that raises, or whose actio
 (wrong shape, NaN: `dexbench.errors.ActionError`), fails that episode only: it is recorded with
 its reason, the env's metrics up to that point and success counted as 0, and evaluation goes on.
 With ``step_timeout_s``, a ``policy.act`` call slower than that fails its episode the same way
-(reason ``policy_timeout``).
+(reason ``policy_timeout``). A task whose env cannot be built (`open_env`: ``make_env`` raised)
+fails each of its episodes (`build_error_record`, reason ``build_error``); the other tasks run.
+Every record carries its task's ``fingerprint`` and ``object_mesh`` from the built env
+(`dexbench.evaluation.provenance.env_info`; None without an env).
 
 Episodes are independent (``env.reset(seed=...)`` and ``policy.reset(task_info)`` every time), so
 `evaluate` may run them in worker processes (``workers``: `dexbench.evaluation.parallel`) or on
@@ -30,7 +33,8 @@ from typing import Any, TextIO
 import numpy as np
 
 from dexbench.errors import ActionError, UnknownTaskError
-from dexbench.evaluation.summary import SUCCESS_KEYS, SUMMARY_KEYS, summarise
+from dexbench.evaluation.provenance import env_info, tasks_info
+from dexbench.evaluation.summary import SUCCESS_KEYS, SUMMARY_KEYS, is_failed, summarise
 
 CONTROL_HZ = 40
 
@@ -217,7 +221,47 @@ def run_episode(env: Any, policy: Any, seed: int,
         "terminated_reason": reason,
         "metrics": metrics,
         "error": error,
+        **env_info(env),
     }
+
+
+# ---------------------------------------------------------------- failure records
+def failed_record(tid: str, seed: int, reason: str, error: str) -> dict[str, Any]:
+    """The record of an episode that has no env-side record (its env could not be built, its
+    worker died or hung): no steps, the summary metrics NaN, success 0, no task fingerprint."""
+    metrics = {key: math.nan for key in SUMMARY_KEYS}
+    metrics.update({key: 0.0 for key in (*SUCCESS_KEYS, "success")})
+    return {"task_id": tid, "seed": int(seed), "steps": 0, "return": math.nan,
+            "wall_time_s": math.nan, "terminated_reason": reason, "metrics": metrics,
+            "error": error, "fingerprint": None, "object_mesh": None}
+
+
+def build_error_message(exc: BaseException) -> str:
+    """``build_error: <the exception's message, first line>`` (its type named unless it is a
+    DexBench error, whose messages say the cause and fix already)."""
+    from dexbench.errors import DexBenchError
+
+    lines = str(exc).strip().splitlines()
+    text = lines[0].strip() if lines else ""
+    if not isinstance(exc, DexBenchError) or not text:
+        text = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+    return f"build_error: {text}"
+
+
+def build_error_record(tid: str, seed: int, error: str) -> dict[str, Any]:
+    """The record of an episode whose task's env could not be built (``error`` from
+    `build_error_message`)."""
+    return {**failed_record(tid, seed, "build_error", error), "return": 0.0}
+
+
+def open_env(tid: str, env_kwargs: dict[str, Any]) -> tuple[Any, str | None]:
+    """``(env, None)``, or ``(None, build error message)`` when ``make_env`` raises."""
+    from dexbench.tasks.factory import make_env
+
+    try:
+        return make_env(tid, **env_kwargs), None
+    except Exception as exc:  # AssetError, DataRootError, OSError, ...: the task fails, not the run
+        return None, build_error_message(exc)
 
 
 # ---------------------------------------------------------------- progress
@@ -245,8 +289,8 @@ class ConsoleProgress:
         text = (f"{rec['task_id']}  seed={rec['seed']}  "
                 f"success={_fmt_num(rec['metrics'].get('success'), 0)}  steps={rec['steps']}  "
                 f"({rec['terminated_reason']})")
-        if rec["error"] is not None:
-            text += f"  FAILED: {rec['error']}"
+        if is_failed(rec):
+            text += f"  FAILED: {rec['error'] or rec['terminated_reason']}"
         print(text, file=self.stream, flush=True)
 
     def begin(self, total: int, already: Iterable[dict[str, Any]] = ()) -> None:
@@ -267,7 +311,7 @@ class ConsoleProgress:
         if not self.tty:
             self.line(rec)
             return
-        if rec["error"] is not None:  # keep failures visible above the status line
+        if is_failed(rec):  # keep failures visible above the status line
             self.stream.write("\r\x1b[K")
             self.stream.flush()
             self.line(rec)
@@ -318,8 +362,11 @@ def run_config(ids: list[str], policy_spec: str, episodes: int, seed: int,
                env_kwargs: dict | None, suite: Any, policy: Any, *,
                step_timeout_s: float | None = None, episode_timeout_s: float | None = None,
                backend: str = "local") -> dict[str, Any]:
-    """The ``config`` block of an evaluation report (what `evaluate` records for its run)."""
+    """The ``config`` block of an evaluation report (what `evaluate` records for its run), with
+    the ``provenance`` of this machine and software (`dexbench.evaluation.provenance.describe`;
+    its ``tasks`` block is filled by `evaluate` from the episode records)."""
     from dexbench import __version__
+    from dexbench.evaluation.provenance import describe
     from dexbench.evaluation.store import policy_hash
 
     kwargs = {**dict(env_kwargs or {}), **getattr(policy, "env_kwargs", {})}
@@ -328,7 +375,33 @@ def run_config(ids: list[str], policy_spec: str, episodes: int, seed: int,
     return {"tasks": list(ids), "policy": policy_spec, "episodes": episodes, "seed": seed,
             "env_kwargs": kwargs, "dexbench_version": __version__, "suite": suite,
             "policy_hash": policy_hash(policy_spec), "step_timeout_s": step_timeout_s,
-            "episode_timeout_s": episode_timeout_s, "backend": backend}
+            "episode_timeout_s": episode_timeout_s, "backend": backend,
+            "provenance": describe(ids)}
+
+
+def check_env_kwargs(env_kwargs: dict[str, Any]) -> None:
+    """Usage errors in the env options (a bad reward spec or action mode), before any env is
+    built: a task that then fails to build is a task failure, not a bad argument."""
+    from dexbench.rewards.compose import parse_reward_spec
+
+    if env_kwargs.get("reward"):
+        parse_reward_spec(str(env_kwargs["reward"]))
+    mode = env_kwargs.get("action_mode", "absolute")
+    if mode not in ("absolute", "residual"):
+        raise ValueError(f"action_mode={mode!r}: use 'absolute' or 'residual'")
+
+
+def check_fingerprint(rec: dict[str, Any], stored: dict[str, Any]) -> None:
+    """`StoreError` when a resumed run's new episode ran another definition of its task than the
+    stored episodes (``stored``: `tasks_info` of the stored records); unknown (None) matches."""
+    from dexbench.evaluation.store import StoreError
+
+    old = (stored.get(rec["task_id"]) or {}).get("fingerprint")
+    new = rec.get("fingerprint")
+    if old is not None and new is not None and old != new:
+        raise StoreError(f"--resume: {rec['task_id']} is no longer the task the stored episodes "
+                         f"ran (fingerprint {old[:12]}… now {new[:12]}…: its definition or data "
+                         "changed): start a new run (drop --resume, or use another --store)")
 
 
 def evaluate(
@@ -373,6 +446,23 @@ def evaluate(
     ``episode_timeout_s`` runs the episodes in one worker process. Neither ``backend`` nor
     ``episode_timeout_s`` changes a completed episode's record, so neither is part of the run
     config that ``resume`` matches (both are in the result's ``config``).
+
+    Failures never stop the run: a *failed episode* is one with an error — a build error (the
+    task's env could not be built: every episode of that task is recorded with
+    ``terminated_reason="build_error"``, ``error="build_error: <message>"``, 0 steps, return 0,
+    success 0), a policy error or timeout, an action error, a worker crash or hang — or one that
+    ended in a physics error (``terminated_reason="physics_error"``, no ``error``): see
+    `dexbench.evaluation.summary.is_failed`. An unsuccessful episode (success 0, no error) is not
+    a failed one. ``summary["failed_episodes"]`` counts them (and each block's ``n_failed``).
+    Unknown task ids, a bad policy spec or a bad reward spec are still rejected before any
+    episode runs.
+
+    ``config["provenance"]`` says where the result came from (versions, git commit, CPU, threads,
+    OS: `dexbench.evaluation.provenance`) and, in ``provenance["tasks"]``, each task's
+    ``fingerprint`` and ``object_mesh`` as the episode records (fields of the same names) report
+    them from the built env. The provenance is not part of the config ``resume`` matches, but a
+    resumed run whose new episode of a task reports another fingerprint than that task's stored
+    episodes stops with a `StoreError` (the episode is not stored).
     """
     from dexbench.evaluation.store import ResultsStore
     from dexbench.policies import load_policy
@@ -400,6 +490,7 @@ def evaluate(
     if not ids:
         raise UnknownTaskError("no tasks to evaluate: pass at least one task id")
     policy = load_policy(policy_spec)
+    check_env_kwargs({**dict(env_kwargs or {}), **getattr(policy, "env_kwargs", {})})
     config = run_config(ids, policy_spec, episodes, seed, env_kwargs, suite, policy,
                         step_timeout_s=step_timeout_s, episode_timeout_s=episode_timeout_s,
                         backend=backend)
@@ -415,11 +506,13 @@ def evaluate(
             for rec in db.episodes(run_id):
                 if (rec["task_id"], rec["seed"]) in wanted:
                     results[(rec["task_id"], rec["seed"])] = rec
+        stored = tasks_info(results.values())
         pending = [job for job in jobs if job not in results]
         if callable(getattr(progress, "begin", None)):
             progress.begin(len(jobs), [results[j] for j in jobs if j in results])
 
         def finished(rec: dict[str, Any]) -> None:
+            check_fingerprint(rec, stored)
             results[(rec["task_id"], rec["seed"])] = rec
             if db is not None:
                 db.add_episode(run_id, rec, episode_index=rec["seed"] - seed)
@@ -445,29 +538,36 @@ def evaluate(
             db.close()
         if callable(getattr(progress, "end", None)):
             progress.end()
-    records = [results[job] for job in jobs]
-    out: dict[str, Any] = {"config": config, "episodes": records, "summary": summarise(records)}
+    out = make_report(config, [results[job] for job in jobs])
     if db is not None:
         out["run_id"], out["store"] = run_id, str(store)
     return out
 
 
+def make_report(config: dict[str, Any], records: list[dict[str, Any]]) -> dict[str, Any]:
+    """``{"config", "episodes", "summary"}`` of a run: ``config`` (from `run_config`) with its
+    ``provenance["tasks"]`` filled from the records (`tasks_info`), and the summary."""
+    config["provenance"]["tasks"] = tasks_info(records, config["tasks"])
+    return {"config": config, "episodes": records, "summary": summarise(records)}
+
+
 def _run_sequential(jobs: list[tuple[str, int]], policy: Any, env_kwargs: dict[str, Any],
                     step_timeout_s: float | None,
                     finished: Callable[[dict[str, Any]], None]) -> None:
-    """Run ``jobs`` ((task, seed), grouped by task) in this process, one env at a time."""
-    from dexbench.tasks.factory import make_env
-
-    env, env_task = None, None
+    """Run ``jobs`` ((task, seed), grouped by task) in this process, one env at a time; a task
+    whose env cannot be built gets a `build_error_record` per episode."""
+    env, env_task, error = None, None, None
     try:
         for tid, ep_seed in jobs:
             if tid != env_task:
                 if env is not None:
                     env.close()
-                env, env_task = None, None
-                env = make_env(tid, **env_kwargs)
-                env_task = tid
-            finished(run_episode(env, policy, ep_seed, step_timeout_s))
+                env, env_task = None, tid
+                env, error = open_env(tid, env_kwargs)
+            if env is None:
+                finished(build_error_record(tid, ep_seed, error or "build_error"))
+            else:
+                finished(run_episode(env, policy, ep_seed, step_timeout_s))
     finally:
         if env is not None:
             env.close()

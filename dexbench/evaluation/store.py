@@ -6,11 +6,16 @@ Schema (`SCHEMA`)::
          suite_name TEXT NULL, suite_version INTEGER NULL, policy_spec TEXT, policy_hash TEXT,
          env_kwargs TEXT (JSON), seed INTEGER, episodes INTEGER (per task), tasks TEXT (JSON list),
          step_timeout_s REAL NULL,
-         config_key TEXT (sha256 of all of the above but run_id/created: what resuming matches))
+         config_key TEXT (sha256 of all of the above but run_id/created: what resuming matches),
+         provenance TEXT NULL (JSON: the machine and software that started the run; not matched))
     episodes(run_id → runs, task_id TEXT, task_version INTEGER (the id's vN), seed INTEGER,
              episode_index INTEGER, steps INTEGER, return REAL, wall_time_s REAL,
              terminated_reason TEXT, error TEXT NULL, metrics TEXT (JSON; NaN as null),
+             fingerprint TEXT NULL, object_mesh TEXT NULL (the task's, from its built env),
              UNIQUE(run_id, task_id, seed))
+
+Schema 2 added ``runs.provenance`` and ``episodes.fingerprint`` / ``object_mesh``; a schema-1 file
+gains the columns (NULL in the old rows) when opened.
 
 Every episode is its own committed transaction, so killing the evaluating process loses only the
 episodes still running. Only one process writes (the evaluating parent; workers send it their
@@ -36,7 +41,7 @@ from typing import Any
 
 from dexbench.errors import DexBenchError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
     run_id            INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -51,7 +56,8 @@ CREATE TABLE IF NOT EXISTS runs (
     episodes          INTEGER NOT NULL,
     tasks             TEXT    NOT NULL,
     step_timeout_s    REAL,
-    config_key        TEXT    NOT NULL
+    config_key        TEXT    NOT NULL,
+    provenance        TEXT
 );
 CREATE INDEX IF NOT EXISTS runs_config ON runs(config_key);
 CREATE TABLE IF NOT EXISTS episodes (
@@ -66,6 +72,8 @@ CREATE TABLE IF NOT EXISTS episodes (
     terminated_reason TEXT,
     error             TEXT,
     metrics           TEXT    NOT NULL,
+    fingerprint       TEXT,
+    object_mesh       TEXT,
     UNIQUE (run_id, task_id, seed)
 );
 """
@@ -74,6 +82,9 @@ CREATE TABLE IF NOT EXISTS episodes (
 CONFIG_KEYS = ("dexbench_version", "suite", "policy", "policy_hash", "env_kwargs", "seed",
                "episodes", "tasks", "step_timeout_s")
 _OPTIONAL = ("suite", "step_timeout_s")
+#: Columns added after schema 1: (table, column, type).
+_ADDED_COLUMNS = (("runs", "provenance", "TEXT"), ("episodes", "fingerprint", "TEXT"),
+                  ("episodes", "object_mesh", "TEXT"))
 
 
 class StoreError(DexBenchError):
@@ -173,8 +184,20 @@ class ResultsStore:
             raise StoreError(f"{self.path} has store schema {version}, newer than this "
                              f"dexbench's {SCHEMA_VERSION}: upgrade dexbench")
         self._db.executescript(SCHEMA)  # idempotent (IF NOT EXISTS)
-        if version == 0:
+        self._add_missing_columns()
+        if version < SCHEMA_VERSION:
             self._db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+
+    def _add_missing_columns(self) -> None:
+        """Upgrade an older file in place (`_ADDED_COLUMNS`; old rows read NULL)."""
+        for table, column, kind in _ADDED_COLUMNS:
+            have = {r["name"] for r in self._db.execute(f"PRAGMA table_info({table})")}
+            if column not in have:
+                try:
+                    self._db.execute(f"ALTER TABLE {table} ADD COLUMN {column} {kind}")
+                except sqlite3.OperationalError as exc:  # another process added it meanwhile
+                    if "duplicate column" not in str(exc):
+                        raise
 
     # -- lifecycle
     def close(self) -> None:
@@ -208,13 +231,13 @@ class ResultsStore:
         suite = config.get("suite") or {}
         cur = self._db.execute(
             "INSERT INTO runs (created, dexbench_version, suite_name, suite_version, policy_spec, "
-            "policy_hash, env_kwargs, seed, episodes, tasks, step_timeout_s, config_key) "
-            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "policy_hash, env_kwargs, seed, episodes, tasks, step_timeout_s, config_key, provenance) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (_utc_now(), str(config["dexbench_version"]), suite.get("name"), suite.get("version"),
              str(config["policy"]), str(config["policy_hash"]), _json(config["env_kwargs"]),
              int(config["seed"]), int(config["episodes"]), _json(list(config["tasks"])),
              None if config.get("step_timeout_s") is None else float(config["step_timeout_s"]),
-             key))
+             key, None if config.get("provenance") is None else _json(config["provenance"])))
         return int(cur.lastrowid)
 
     def runs(self) -> list[dict[str, Any]]:
@@ -247,7 +270,8 @@ class ResultsStore:
                 "policy": row["policy_spec"], "policy_hash": row["policy_hash"],
                 "env_kwargs": json.loads(row["env_kwargs"]), "seed": int(row["seed"]),
                 "episodes": int(row["episodes"]), "tasks": json.loads(row["tasks"]),
-                "step_timeout_s": row["step_timeout_s"], "n_episodes": int(row["n_episodes"])}
+                "step_timeout_s": row["step_timeout_s"], "n_episodes": int(row["n_episodes"]),
+                "provenance": None if row["provenance"] is None else json.loads(row["provenance"])}
 
     # -- episodes
     def add_episode(self, run_id: int, record: dict[str, Any], episode_index: int | None = None) -> None:
@@ -263,13 +287,14 @@ class ResultsStore:
         wall = record.get("wall_time_s")
         self._db.execute(
             "INSERT INTO episodes (run_id, task_id, task_version, seed, episode_index, steps, "
-            "return, wall_time_s, terminated_reason, error, metrics) "
-            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "return, wall_time_s, terminated_reason, error, metrics, fingerprint, object_mesh) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (int(run_id), str(record["task_id"]), task_version(record["task_id"]),
              int(record["seed"]), int(episode_index), int(record["steps"]),
              ret if math.isfinite(ret) else None,
              None if wall is None else float(wall), record.get("terminated_reason"),
-             record.get("error"), _json(record.get("metrics", {}))))
+             record.get("error"), _json(record.get("metrics", {})), record.get("fingerprint"),
+             record.get("object_mesh")))
 
     def add_episodes(self, run_id: int, records: Iterable[dict[str, Any]]) -> None:
         for rec in records:
@@ -298,6 +323,8 @@ class ResultsStore:
             "metrics": {k: (math.nan if v is None else v)
                         for k, v in json.loads(r["metrics"]).items()},
             "error": r["error"],
+            "fingerprint": r["fingerprint"],
+            "object_mesh": r["object_mesh"],
         } for r in rows]
         out.sort(key=lambda e: (order.get(e["task_id"], len(order)), e["task_id"], e["seed"]))
         return out

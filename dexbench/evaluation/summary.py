@@ -8,6 +8,12 @@ percentiles of the resampled means. The generator is seeded with `BOOTSTRAP_SEED
 was summarised. A block with no finite value has ``[NaN, NaN]``; one value, or all-equal values,
 give a zero-width interval at that value. The ``overall`` block pools every episode of the run
 (tasks are resampled along with their episodes: not stratified by task).
+
+A *failed* episode (`is_failed`) is one that did not run to an ordinary end: it has an ``error``
+(a build error, a policy error or timeout, an action error, a worker crash or hang) or ended in a
+physics error (``terminated_reason == "physics_error"``: the env sets no ``error`` for it). An
+unsuccessful episode (success 0, no error) is not a failed one. Blocks count them as
+``n_failed``; ``summary["failed_episodes"]`` is the run's total.
 """
 
 from __future__ import annotations
@@ -25,6 +31,13 @@ SUMMARY_KEYS = ("success", *SUCCESS_KEYS, "E_o_cm", "E_h_cm", "SR_o", "SR_h", "m
 N_RESAMPLES = 2000
 BOOTSTRAP_SEED = 0
 _BATCH_ELEMENTS = 1 << 20  # resample indices drawn at a time (bounds memory for large blocks)
+#: Terminal reasons that fail an episode although the record has no ``error``.
+FAILED_REASONS = ("physics_error",)
+
+
+def is_failed(record: dict[str, Any]) -> bool:
+    """Whether an episode record is a failed episode (module docstring), not just unsuccessful."""
+    return record.get("error") is not None or record.get("terminated_reason") in FAILED_REASONS
 
 
 def finite_values(values: Sequence[Any]) -> np.ndarray:
@@ -72,18 +85,20 @@ def summarise_block(episodes: Sequence[dict[str, Any]],
         ci[key] = list(bootstrap_ci(values))
     out["ci95"] = ci
     out["n_episodes"] = len(episodes)
-    out["n_failed"] = sum(e.get("error") is not None for e in episodes)
+    out["n_failed"] = sum(is_failed(e) for e in episodes)
     return out
 
 
 def summarise(episodes: Sequence[dict[str, Any]],
               keys: Sequence[str] = SUMMARY_KEYS) -> dict[str, Any]:
-    """``{"tasks": {task_id: block}, "overall": block}`` (tasks in first-seen order)."""
+    """``{"tasks": {task_id: block}, "overall": block, "failed_episodes": n}`` (tasks in
+    first-seen order; ``failed_episodes`` is the overall block's ``n_failed``)."""
     by_task: dict[str, list[dict[str, Any]]] = {}
     for ep in episodes:
         by_task.setdefault(ep["task_id"], []).append(ep)
+    overall = summarise_block(list(episodes), keys)
     return {"tasks": {tid: summarise_block(eps, keys) for tid, eps in by_task.items()},
-            "overall": summarise_block(list(episodes), keys)}
+            "overall": overall, "failed_episodes": overall["n_failed"]}
 
 
 def _cell(value: Any, ci: Sequence[Any] | None, digits: int = 2) -> str:

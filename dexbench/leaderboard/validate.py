@@ -21,7 +21,14 @@ MuJoCo is not imported):
   missing, none extra, none duplicated — with success in [0, 1] and 0 for failed episodes;
 - the summary: every number of it (per-task and overall means, 95% intervals, episode and
   failure counts) is recomputed from the records with `dexbench.evaluation.summary.summarise`
-  and must match to `TOLERANCE`.
+  and must match to `TOLERANCE`;
+- the provenance: the config has a ``provenance`` block (`dexbench.evaluation.provenance`:
+  versions, commit, CPU; a result from an older dexbench has none and is rejected with
+  `NO_PROVENANCE`), and its per-task fingerprints and object meshes, where it has them, are the
+  episode records' (`tasks_info`: the records are what count).
+
+Whether an entry's task fingerprints agree with the suite's baseline is not checked here: that
+compares entries, and only flags (`dexbench.leaderboard.render`).
 
 What it cannot check is that the episodes were really run: that needs rerunning the policy.
 """
@@ -38,6 +45,7 @@ from typing import Any
 import yaml
 
 from dexbench.errors import DexBenchError
+from dexbench.evaluation.provenance import tasks_info
 from dexbench.evaluation.summary import summarise
 
 POLICY_TYPES = ("state", "vision", "privileged")
@@ -54,6 +62,8 @@ TOLERANCE = 1e-9
 RESULTS_FILE = "results.json"
 META_FILE = "meta.yaml"
 _BLOCK_COUNTS = ("n_episodes", "n_failed")
+NO_PROVENANCE = ("no provenance in config: re-run dexbench evaluate with this version (it records "
+                 "versions, CPU and task fingerprints)")
 
 
 class Rejected(DexBenchError):
@@ -78,6 +88,15 @@ class Submission:
     @property
     def name(self) -> str:
         return str(self.meta["name"])
+
+    @property
+    def provenance(self) -> dict[str, Any]:
+        return self.config["provenance"]
+
+    @property
+    def fingerprints(self) -> dict[str, str | None]:
+        """Task id → the fingerprint its episodes report (None where unknown)."""
+        return {tid: block["fingerprint"] for tid, block in self.provenance["tasks"].items()}
 
     @property
     def privileged(self) -> bool:
@@ -110,9 +129,12 @@ def _load(path: Path) -> Submission:
     if not isinstance(config, dict):
         raise Rejected(f"{RESULTS_FILE} has no config: submit the file `dexbench evaluate --json` "
                        "writes")
+    if not isinstance(config.get("provenance"), dict):
+        raise Rejected(NO_PROVENANCE)
     suite = _check_suite(config, suite_name)
     _check_privileged(config, meta["policy_type"])
     episodes = _check_episodes(data.get("episodes"), suite)
+    _check_task_provenance(config["provenance"], episodes, suite.tasks)
     stored = data.get("summary")
     if not isinstance(stored, dict):
         raise Rejected(f"{RESULTS_FILE} has no summary")
@@ -278,6 +300,25 @@ def _short(task_id: str) -> str:
     return task_id.split("/", 1)[-1]
 
 
+# ---------------------------------------------------------------- provenance
+def _check_task_provenance(prov: dict[str, Any], episodes: list[dict[str, Any]],
+                           tasks: tuple[str, ...]) -> None:
+    """Each value ``prov["tasks"]`` has must be what the records give (`tasks_info`; a None is
+    "not recorded", e.g. a report assembled by ``dexbench certify --json``); ``prov["tasks"]`` is
+    then set to the records' values."""
+    stored = prov.get("tasks") or {}
+    if not isinstance(stored, dict):
+        raise Rejected("config.provenance.tasks is not a mapping")
+    computed = tasks_info(episodes, tasks)
+    for tid, want in computed.items():
+        got = stored.get(tid) if isinstance(stored.get(tid), dict) else {}
+        for key, value in want.items():
+            if got.get(key) is not None and got.get(key) != value:
+                raise Rejected(f"config.provenance edited: {_short(tid)} {key} says "
+                               f"{got.get(key)}, its episodes give {value}")
+    prov["tasks"] = computed
+
+
 # ---------------------------------------------------------------- summary
 def _same(stored: Any, computed: float) -> bool:
     if stored is None:
@@ -304,6 +345,9 @@ def _check_summary(stored: dict[str, Any], episodes: list[dict[str, Any]]) -> di
     if "success" not in keys:
         raise Rejected("summary edited: the overall block has no success")
     computed = summarise(episodes, keys)
+    if stored.get("failed_episodes", computed["failed_episodes"]) != computed["failed_episodes"]:
+        raise Rejected(f"summary edited: failed_episodes says {stored['failed_episodes']}, "
+                       f"episodes give {computed['failed_episodes']}")
     if set(stored["tasks"]) != set(computed["tasks"]):
         odd = sorted(set(stored["tasks"]) ^ set(computed["tasks"]))
         raise Rejected(f"summary edited: its task blocks differ from the episodes' (e.g. "
