@@ -35,7 +35,13 @@ def _parser() -> argparse.ArgumentParser:
     ls.add_argument("--family", help="e.g. Relocate")
     ls.add_argument("--object", help="object short name, e.g. mustard")
     ls.add_argument("--source", help="builtin, dexycb, tcdm or dexycb_raw")
-    ls.add_argument("--hand", help="adroit, shadow, shadow_left, allegro, allegro_left, leap, robotiq")
+    ls.add_argument("--hand", help="adroit, adroit_left, shadow, shadow_left, allegro, allegro_left, "
+                    "leap, robotiq, panda")
+    ls.add_argument("--menagerie", choices=("yes", "no"), default=None,
+                    help="only ids that need a MuJoCo Menagerie model (yes) or that build with pip "
+                    "packages alone (no)")
+    ls.add_argument("--mark", action="store_true",
+                    help="append '  [menagerie]' to ids that need a Menagerie model")
     ls.add_argument("--count", action="store_true", help="print only the number of ids")
 
     info = sub.add_parser("info", help="print a task card (builds the env)")
@@ -166,14 +172,16 @@ def _positive_float(text: str) -> float:
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    from dexbench.registry import list_tasks
+    from dexbench.registry import list_tasks, needs_menagerie
 
     tasks = list_tasks(args.family, args.object, args.source, args.hand)
+    if args.menagerie is not None:
+        tasks = [e for e in tasks if needs_menagerie(e) == (args.menagerie == "yes")]
     if args.count:
         print(len(tasks))
     else:
         for entry in tasks:
-            print(entry.id)
+            print(entry.id + ("  [menagerie]" if args.mark and needs_menagerie(entry) else ""))
     return 0
 
 
@@ -205,6 +213,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
             ("object mesh", env.object_mesh),
             ("fingerprint", env.fingerprint),
             ("certified", _certificate_text(str(tid), env.fingerprint)),
+            ("fragility", _fragility_text(str(tid), env.fingerprint)),
         ]
     finally:
         env.close()
@@ -212,6 +221,19 @@ def _cmd_info(args: argparse.Namespace) -> int:
     for key, value in rows:
         print(f"{key:<{width}}  {value}")
     return 0
+
+
+def _fragility_text(task_id: str, fingerprint: str) -> str:
+    from dexbench.evaluation.fragility import fragility_for
+
+    row = fragility_for(task_id)
+    if row is None:
+        return "not measured (python -m dexbench.evaluation.fragility --suite S)"
+    stale = "" if row.get("fingerprint") == fingerprint else "; STALE: the task changed since"
+    verdict = "FRAGILE: " if row["flips"] else ""
+    return (f"{verdict}replay success flips in {row['flips']} of {row['k']} runs from a start moved "
+            f"by {row['scale']:g}; final object shift <= {row['max_final_shift_cm']:.3g} cm "
+            f"({row['file']}{stale})")
 
 
 def _certificate_text(task_id: str, fingerprint: str | None = None) -> str:

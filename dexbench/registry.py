@@ -64,6 +64,11 @@ RULES: dict[str, FamilyRule] = {
 FAMILIES = tuple(RULES)
 
 
+#: Hands (and Bimanual pair names) whose models ship with pip packages (gymnasium-robotics); every
+#: other hand is a MuJoCo Menagerie model (MENAGERIE_ROOT or a download).
+PIP_HANDS = ("adroit", "adroit_left", "panda")
+
+
 @dataclass(frozen=True)
 class TaskEntry:
     """One registered task: its id parts and where its reference comes from."""
@@ -94,6 +99,11 @@ def iter_tasks() -> Iterator[TaskEntry]:
                                         ref.source, ref.subject)
 
 
+def needs_menagerie(entry: TaskEntry) -> bool:
+    """Whether the task's hand model comes from MuJoCo Menagerie (not shipped with pip packages)."""
+    return entry.task.hand not in PIP_HANDS
+
+
 def register_all() -> None:
     """Register every DexBench id with Gymnasium (idempotent).
 
@@ -122,4 +132,4 @@ def list_tasks(family: str | None = None, obj: str | None = None, source: str | 
 
 
 __all__ = ["NAMESPACE", "register_all", "iter_tasks", "list_tasks", "TaskEntry", "RULES",
-           "FamilyRule"]
+           "FamilyRule", "needs_menagerie", "PIP_HANDS"]

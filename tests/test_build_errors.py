@@ -260,3 +260,66 @@ def test_store_keeps_the_run_provenance(tmp_path):
     with ResultsStore(Path(res["store"])) as db:
         prov = db.run(res["run_id"])["provenance"]
     assert prov["packages"] == res["config"]["provenance"]["packages"]
+
+
+# ---------------------------------------------------------------- real causes, recorded
+def _one_line_build_error(record: dict) -> str:
+    assert record["terminated_reason"] == "build_error" and record["steps"] == 0
+    assert record["metrics"]["success"] == 0.0
+    msg = record["error"]
+    assert msg.startswith("build_error: ") and "\n" not in msg
+    return msg
+
+
+def test_an_unreachable_menagerie_model_is_a_recorded_failed_episode(monkeypatch, tmp_path):
+    from dexbench.assets.hands import mount
+
+    monkeypatch.setattr(mount, "menagerie_root", lambda: None)
+    monkeypatch.setenv("MENAGERIE_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("DEXBENCH_OFFLINE", "1")
+    res = evaluate(["DexBench/Relocate-mustard-leap-v0", OK_TASK], "zero", 1, 0)
+    bad, good = res["episodes"]
+    msg = _one_line_build_error(bad)
+    assert "leap_hand" in msg and "MENAGERIE_ROOT" in msg
+    assert good["error"] is None and good["steps"] > 0
+    assert res["summary"]["failed_episodes"] == 1
+
+
+def test_a_corrupt_shipped_file_is_a_recorded_failed_episode(monkeypatch, tmp_path):
+    import shutil
+
+    from dexbench.assets import shipped
+    from dexbench.assets.objects import loader
+    from dexbench.references import synthetic
+
+    copy = tmp_path / "shipped"
+    shutil.copytree(shipped.SHIPPED_DIR, copy)
+    ref = copy / "references" / "builtin-mustard.npz"
+    ref.write_bytes(ref.read_bytes()[:-40])  # truncated
+    monkeypatch.setattr(shipped, "SHIPPED_DIR", copy)
+    monkeypatch.setenv("DEXBENCH_CACHE", str(tmp_path / "cache"))
+    shipped.clear()
+    loader.clear_memory_cache()
+    synthetic._load_shipped.cache_clear()
+    try:
+        res = evaluate([OK_TASK, "DexBench/Relocate-banana-v0"], "zero", 1, 0)
+    finally:
+        shipped.clear()
+        synthetic._load_shipped.cache_clear()
+    msg = _one_line_build_error(res["episodes"][0])
+    assert str(ref) in msg and "corrupt" in msg and "reinstall" in msg
+    assert res["episodes"][1]["error"] is None
+
+
+def test_a_missing_scan_is_a_recorded_failed_episode(data_root, monkeypatch, tmp_path):
+    from dexbench.assets.objects import loader
+
+    root = tmp_path / "data"
+    root.mkdir()
+    (root / "dexycb_vividex").symlink_to(data_root / "dexycb_vividex")
+    monkeypatch.setenv("DEXBENCH_DATA", str(root))
+    loader.clear_memory_cache()
+    res = evaluate(["DexBench/Relocate-mustard-s01_20200709_143211-v0", OK_TASK], "zero", 1, 0)
+    msg = _one_line_build_error(res["episodes"][0])
+    assert "006_mustard_bottle/textured.obj" in msg and "DEXBENCH_DATA" in msg
+    assert res["episodes"][1]["error"] is None

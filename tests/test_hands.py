@@ -278,3 +278,16 @@ def test_a_failed_download_is_not_retried_in_the_same_process(monkeypatch, tmp_p
         with pytest.raises(MenagerieUnavailable, match="download failed"):
             get_hand("robotiq").model()
     assert len(calls) == 1
+
+
+def test_list_marks_and_filters_the_ids_that_need_menagerie(capsys):
+    from dexbench.cli import main
+
+    assert main(["list", "--family", "Bimanual", "--object", "mug", "--mark"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "DexBench/Bimanual-mug-carry-adroit-v0" in lines
+    assert "DexBench/Bimanual-mug-carry-shadow-v0  [menagerie]" in lines
+    assert main(["list", "--menagerie", "no", "--source", "builtin"]) == 0
+    pip_only = capsys.readouterr().out.split()
+    assert pip_only and all(t.endswith(("-v0",)) and not any(
+        h in t for h in ("shadow", "allegro", "leap", "robotiq")) for t in pip_only)

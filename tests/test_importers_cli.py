@@ -31,7 +31,8 @@ def test_imported_dexycb_references_are_tasks_on_every_hand(imported, capsys):
     register_all()
     for hand in ("shadow", "adroit"):
         entry = next(e for e in tasks if e.task.hand == hand)
-        env = gym.make(entry.id)
+        # The test tree has no YCB scans; the mesh kind is not what this test is about.
+        env = gym.make(entry.id, object_mesh="procedural")
         obs, info = env.reset(seed=0)
         assert np.abs(info["fingertip_pos"] - info["ref_fingertip_pos"]).max() < 2e-3
         for _ in range(3):
@@ -56,6 +57,9 @@ def test_list_filters_by_hand(capsys):
 
 
 def test_info_prints_the_task_card(capsys):
+    from dexbench.assets.hands import get_hand
+
+    get_hand("allegro").model()  # skips (conftest) when the Menagerie model cannot be had here
     assert main(["info", "DexBench/Relocate-mustard-allegro-v0"]) == 0
     out = capsys.readouterr().out
     for field in ("family", "object", "source", "hand", "horizon", "action size",
@@ -63,6 +67,7 @@ def test_info_prints_the_task_card(capsys):
         assert field in out
     assert "allegro (right; MuJoCo Menagerie wonik_allegro" in out
     assert "thumb, index, middle, ring" in out and "action size       22" in out
+    assert "object mesh       procedural" in out and "fingerprint" in out
 
 
 def test_tcdm_import_with_shared_data(data_root, tmp_path, capsys):

@@ -278,6 +278,20 @@ def test_submission_without_provenance_is_rejected(board, tmp_path):
     assert _rejection(root) == NO_PROVENANCE
 
 
+@pytest.mark.parametrize("field", ["cpu", "tasks", "packages.mujoco", "os"])
+def test_submission_missing_a_provenance_field_is_rejected(board, field):
+    def edit(d):
+        prov = d["config"]["provenance"]
+        if "." in field:
+            prov["packages"].pop(field.split(".")[1])
+        else:
+            prov.pop(field)
+
+    board.add("partial", edit)
+    assert _rejection(board.root) == (f"provenance incomplete (no {field}): re-run dexbench "
+                                      "evaluate with this version")
+
+
 def test_changed_fingerprint_is_flagged_not_rejected(board):
     shutil.rmtree(board.root / "submissions" / "tiny" / "zero")
     board.add("replay", _fingerprints(Relocate=FP_A, Track=FP_A), meta={**META, "name": "replay"})
@@ -369,8 +383,6 @@ def test_committed_submissions_with_provenance_validate_without_envs_or_data(tmp
 
 
 # ---------------------------------------------------------------- the committed leaderboard
-@pytest.mark.xfail(reason="committed baselines predate provenance; regenerated in the same change",
-                   strict=False)
 def test_committed_leaderboard_is_valid_and_current_without_envs_or_data(tmp_path):
     """The baselines validate and README.md / index.html are what a build writes, from the
     committed files alone: no data root, and MuJoCo is never imported."""
@@ -428,8 +440,6 @@ def _chromium(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           cwd=cwd)
 
 
-@pytest.mark.xfail(reason="committed baselines predate provenance; regenerated in the same change",
-                   strict=False)
 @pytest.mark.skipif(shutil.which("chromium") is None,
                     reason="chromium is not installed (apt-get install chromium; .ci/run does)")
 def test_page_in_headless_chromium(tmp_path):

@@ -117,11 +117,11 @@ def test_procedural_assets(procedural_assets: dict[str, ObjectAsset]) -> None:
         assert asset.bounding_radius <= np.linalg.norm(np.maximum(-lo, hi)) + 1e-6
 
 
-def test_build_is_deterministic(procedural_assets: dict[str, ObjectAsset]) -> None:
+def test_build_is_deterministic(procedural_assets: dict[str, ObjectAsset], tmp_path: Path) -> None:
     banana = procedural_assets["banana"]
     again = loader._build_procedural_entry  # noqa: SLF001 - rebuilding into a scratch folder
-    tmp = Path(banana.visual_mesh).parent.parent / "scratch_banana"
-    tmp.mkdir(exist_ok=True)
+    tmp = tmp_path / "scratch_banana"
+    tmp.mkdir()
     meta = again(lookup("banana"), tmp)
     assert len(meta["collision"]) == len(banana.collision_meshes)
     np.testing.assert_array_equal(np.load(tmp / "surface_points.npy"), banana.surface_points)

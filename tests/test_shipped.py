@@ -168,3 +168,39 @@ def test_a_dexycb_task_without_its_scan_is_an_error_not_a_fallback(data_root, mo
         make_env("DexBench/Relocate-mustard-s01_20200709_143211-v0")
     msg = str(err.value)
     assert "\n" not in msg and "YCB scan" in msg and "DEXBENCH_DATA" in msg
+
+
+@pytest.mark.slow
+def test_every_builtin_pip_hand_id_has_one_fingerprint_with_and_without_data(data_root, monkeypatch,
+                                                                              tmp_path):
+    """Every built-in id on the hands that ship with pip packages, and a seeded sample of 24 on
+    the Menagerie hands, build the same task (fingerprint) with the shared data and without it;
+    the built-in ones from the shipped data alone."""
+    from dexbench.errors import MenagerieUnavailable
+    from dexbench.registry import PIP_HANDS, iter_tasks
+    from dexbench.tasks.factory import make_env
+
+    builtin = [e for e in iter_tasks() if e.source in ("builtin", "builtin_carry")]
+    pip_ids = [e.id for e in builtin if e.task.hand in PIP_HANDS]
+    others = [e.id for e in builtin if e.task.hand not in PIP_HANDS]
+    ids = pip_ids + random.Random(0).sample(others, 24)
+
+    def fingerprints() -> dict[str, str]:
+        out = {}
+        for tid in ids:
+            try:
+                env = make_env(tid)
+            except MenagerieUnavailable:
+                continue
+            out[tid] = env.fingerprint
+            env.close()
+        return out
+
+    with_root = fingerprints()
+    _fresh_caches(monkeypatch, tmp_path)
+    _no_local_computation(monkeypatch)
+    monkeypatch.setenv("DEXBENCH_DATA", "")
+    without = fingerprints()
+    assert len(with_root) >= len(pip_ids)
+    differ = [t for t in with_root if with_root[t] != without.get(t)]
+    assert not differ, f"{len(differ)} ids change with the data root, e.g. {differ[0]}"

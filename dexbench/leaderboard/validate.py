@@ -131,6 +131,7 @@ def _load(path: Path) -> Submission:
                        "writes")
     if not isinstance(config.get("provenance"), dict):
         raise Rejected(NO_PROVENANCE)
+    _check_provenance_fields(config["provenance"])
     suite = _check_suite(config, suite_name)
     _check_privileged(config, meta["policy_type"])
     episodes = _check_episodes(data.get("episodes"), suite)
@@ -301,6 +302,22 @@ def _short(task_id: str) -> str:
 
 
 # ---------------------------------------------------------------- provenance
+#: What a run's provenance must say (`dexbench.evaluation.provenance`); values may be None (a
+#: package not installed, no git checkout) but the fields must be there.
+PROVENANCE_FIELDS = ("dexbench_version", "git_commit", "python", "packages", "cpu", "threads", "os",
+                     "tasks")
+PROVENANCE_PACKAGES = ("mujoco", "numpy", "scipy", "trimesh", "coacd", "gymnasium")
+
+
+def _check_provenance_fields(prov: dict[str, Any]) -> None:
+    missing = [f for f in PROVENANCE_FIELDS if f not in prov]
+    packages = prov.get("packages") if isinstance(prov.get("packages"), dict) else {}
+    missing += [f"packages.{p}" for p in PROVENANCE_PACKAGES if p not in packages]
+    if missing:
+        raise Rejected(f"provenance incomplete (no {', '.join(missing)}): re-run dexbench evaluate "
+                       "with this version")
+
+
 def _check_task_provenance(prov: dict[str, Any], episodes: list[dict[str, Any]],
                            tasks: tuple[str, ...]) -> None:
     """Each value ``prov["tasks"]`` has must be what the records give (`tasks_info`; a None is

@@ -40,6 +40,8 @@ class Suite:
     tasks: tuple[str, ...]
     splits: dict[str, tuple[str, ...]] = field(default_factory=dict)
     require_certified: bool = False
+    #: task id → a caveat (e.g. a task whose outcome flips under a 1e-9 start perturbation)
+    notes: dict[str, str] = field(default_factory=dict)
 
     def split(self, name: str | None) -> tuple[str, ...]:
         """The task ids of a split (all tasks for None)."""
@@ -65,7 +67,7 @@ def load_suite(name: str) -> Suite:
     return Suite(raw["name"], int(raw["version"]), raw["description"], raw["requires"],
                  int(raw["seed"]), int(raw["episodes"]), tuple(raw["tasks"]),
                  {k: tuple(v) for k, v in raw.get("splits", {}).items()},
-                 bool(raw.get("require_certified", False)))
+                 bool(raw.get("require_certified", False)), dict(raw.get("notes", {})))
 
 
 def check_available(suite: Suite, task_ids: tuple[str, ...]) -> None:
@@ -115,7 +117,8 @@ def _manifests() -> list[dict]:
                         "family on ViViDex's five objects; Adroit (the Adroit pair adroit + "
                         "adroit_left for Bimanual)",
          "tasks": default,
-         "splits": {"relocate": [t for t in default if "/Relocate-" in t]}},
+         "splits": {"relocate": [t for t in default if "/Relocate-" in t]},
+         "notes": _fragility_notes("default", default)},
         {"name": "dexycb-relocate-5", "requires": "DEXBENCH_DATA", "episodes": 1,
          "description": "ViViDex's five DexYCB objects, every DexYCB-derived reference, Adroit",
          "tasks": [e.id for e in five],
@@ -137,6 +140,19 @@ def _manifests() -> list[dict]:
          "tasks": cross,
          "splits": {h: [t for t in cross if _hand(t) == h] for h in _hands()}},
     ]
+
+
+def _fragility_notes(suite: str, tasks: list[str]) -> dict[str, str]:
+    """Notes on the suite's tasks whose replay outcome flips under a 1e-9 start perturbation
+    (`dexbench.evaluation.fragility`, published in ``dexbench/fragility/<suite>.json``)."""
+    from dexbench.evaluation.fragility import FRAGILITY_DIR
+
+    path = FRAGILITY_DIR / f"{suite}.json"
+    rows = json.loads(path.read_text())["tasks"] if path.is_file() else []
+    return {r["task_id"]: (f"fragile: replay's success flips in {r['flips']} of {r['k']} runs from a "
+                           f"start moved by {r['scale']:g} (docs/fragility-{suite}.md); its "
+                           "outcome is not reproducible across machines bit for bit")
+            for r in rows if r["flips"] and r["task_id"] in tasks}
 
 
 def _hand(task_id: str) -> str:
