@@ -204,3 +204,10 @@ def test_every_builtin_pip_hand_id_has_one_fingerprint_with_and_without_data(dat
     assert len(with_root) >= len(pip_ids)
     differ = [t for t in with_root if with_root[t] != without.get(t)]
     assert not differ, f"{len(differ)} ids change with the data root, e.g. {differ[0]}"
+
+
+def test_grab_track_tasks_use_the_grab_meshes(data_root):
+    env = gym.make("DexBench/Track-grab_hammer-use1-v0").unwrapped
+    assert env.object_mesh == "grab" and len(env.fingerprint) == 64
+    env.reset(seed=0)
+    env.step(env.action_space.sample() * 0)

@@ -103,7 +103,7 @@ def bimanual_reference(base, objects, hand, name: str = "carry"):
         return carry_reference(base), (objects[0], objects[0])
     from dexbench.references.synthetic import builtin_reference
 
-    right_demo = builtin_reference(base.meta["object"], "builtin_opposite", mesh=objects[0].source)
+    right_demo = builtin_reference(base.meta["object"], "builtin_opposite", mesh=objects[0].mesh_kind)
     return handover_reference(right_demo, base), objects[:1]
 
 

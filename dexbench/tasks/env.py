@@ -146,7 +146,7 @@ class DexEnv(gym.Env):
     @property
     def object_mesh(self) -> str:
         """The object mesh kind of the task (``procedural``, ``ycb`` or ``grab``)."""
-        return "+".join(sorted({str(o.source) for o in self.task.objects})) or "none"
+        return "+".join(sorted({o.mesh_kind for o in self.task.objects})) or "none"
 
     def task_config(self) -> dict:
         """What defines this task besides its scene and reference (part of the fingerprint)."""

@@ -40,7 +40,7 @@ def container_volume(visual_mesh: str) -> Container:
 def place_inside_reference(base, objects, hand):
     from dexbench.assets.objects import load_object
 
-    bowl = load_object(CONTAINER, mesh=objects[0].source)  # the bowl's mesh kind is the task's
+    bowl = load_object(CONTAINER, mesh=objects[0].mesh_kind)  # the bowl's mesh kind is the task's
     cut = lift_frame(base)
     start = base.object_pos[0, 0]
     bowl_pos = np.array([start[0] + CONTAINER_OFFSET[0], start[1] + CONTAINER_OFFSET[1],

@@ -50,6 +50,11 @@ class ObjectAsset:
         """Canonical object id (``ycb/<ycb_name>``)."""
         return self.info.id
 
+    @property
+    def mesh_kind(self) -> str:
+        """``procedural``, ``ycb`` or ``grab`` (``source`` without its qualifier)."""
+        return self.source.split(":", 1)[0]
+
 
 def mass_properties(pieces: Sequence[trimesh.Trimesh], mass: float) -> dict[str, list[float]]:
     """Centre of mass and inertia of the union of convex ``pieces`` (treated as the sum of the

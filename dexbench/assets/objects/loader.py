@@ -73,7 +73,7 @@ def build_procedural(info: ObjectInfo) -> ObjectAsset:
     return asset_from_entry(info, entry, manifest)
 
 
-MESH_KINDS = ("procedural", "ycb", "auto")
+MESH_KINDS = ("procedural", "ycb", "grab", "auto")
 
 
 @functools.lru_cache(maxsize=256)
@@ -92,7 +92,7 @@ def load_object(
 ) -> ObjectAsset:
     """The asset of object ``name`` (short name, YCB name or ``ycb/...`` id).
 
-    ``mesh``: ``procedural`` (DexBench's meshes, shipped), ``ycb`` (the scan
+    ``mesh``: ``procedural`` (DexBench's meshes, shipped), ``grab`` (GRAB objects only), ``ycb`` (the scan
     ``<data_root>/ycb/<ycb_name>/textured.obj``, required: `AssetError` when absent) or ``auto``
     (the scan when present and ``prefer_real``, else procedural). ``data_root="auto"`` uses
     :func:`dexbench.paths.data_root`; ``None`` means no data. Results are cached on disk and in
@@ -104,8 +104,11 @@ def load_object(
     if mesh not in MESH_KINDS:
         raise AssetError(f"object_mesh={mesh!r}: use one of {', '.join(MESH_KINDS)}")
     grab = parse_grab_name(name)
-    if grab is not None:
+    if grab is not None:  # a GRAB object has one mesh, whatever kind is asked for
         return load_grab_object(grab, data_root)
+    if mesh == "grab":
+        raise AssetError(f"object {name!r} is not a GRAB object: object_mesh='grab' is for "
+                         "grab/<name> objects; use procedural or ycb")
     info = lookup(name)
     if mesh == "procedural" or (mesh == "auto" and not prefer_real):
         return _load(info.ycb_name, None, str(cache_dir()))
