@@ -164,6 +164,7 @@ def test_edited_policy_file_starts_a_new_run(tmp_path):
 
 
 # ---------------------------------------------------------------- kill and resume
+@pytest.mark.slow  # 3-4 s of subprocesses: CI's slow step (the fast tests' budget is 90 s)
 def test_sigkill_then_resume_matches_uninterrupted(tmp_path, reference_random):
     store = tmp_path / "s.sqlite"
     args = ["evaluate", *[a for t in TASKS for a in ("--task", t)], "--episodes", "3",
@@ -305,6 +306,7 @@ def test_failures_and_timeouts_are_recorded(tmp_path, workers):
     _assert_same_episodes(stored, res["episodes"])
 
 
+@pytest.mark.slow  # 3-4 s of subprocesses: CI's slow step (the fast tests' budget is 90 s)
 def test_worker_crash_fails_only_that_episode(tmp_path):
     """A worker killed mid-episode (think: a segfault in native code): that episode is a
     ``worker_crash`` failure, a fresh worker runs the rest."""
@@ -361,11 +363,11 @@ def test_hung_worker_is_killed(tmp_path, workers):
     f.write_text(HANGS)
     t0 = time.perf_counter()
     res = evaluate(TASKS[:1], f"{f}:Hangs", episodes=4, seed=0, step_timeout_s=0.5,
-                   episode_timeout_s=6, workers=workers, store=tmp_path / "h.sqlite")
+                   episode_timeout_s=3, workers=workers, store=tmp_path / "h.sqlite")
     assert time.perf_counter() - t0 < 60
     first, hung, *rest = res["episodes"]
     assert hung["seed"] == 1 and hung["terminated_reason"] == "worker_hung"
-    assert hung["error"] == "worker hung: no result for 6 s (killed)"
+    assert hung["error"] == "worker hung: no result for 3 s (killed)"
     assert hung["metrics"]["success"] == 0.0
     replay = evaluate(TASKS[:1], "replay", episodes=4, seed=0)["episodes"]
     _assert_same_episodes([first, *rest], [replay[0], *replay[2:]])
