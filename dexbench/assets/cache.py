@@ -24,6 +24,15 @@ MANIFEST = "manifest.json"
 _KEY_CHARS = 16
 
 
+def sha256_file(path: str | os.PathLike[str]) -> str:
+    """Hex sha256 of a file's bytes (read in 1 MiB blocks)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def cache_key(key_parts: Mapping[str, Any] | tuple[Any, ...]) -> str:
     """Hex sha256 of the canonical JSON form of ``key_parts`` (dict keys sorted)."""
     text = json.dumps(key_parts, sort_keys=True, default=str, separators=(",", ":"))

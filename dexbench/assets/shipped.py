@@ -23,13 +23,13 @@ it to compute fresh data).
 from __future__ import annotations
 
 import functools
-import hashlib
 import json
 import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from dexbench.assets.cache import sha256_file
 from dexbench.errors import AssetError
 
 SHIPPED_DIR = Path(__file__).resolve().parent.parent / "shipped"
@@ -61,14 +61,6 @@ def manifest() -> dict[str, Any]:
     except (OSError, ValueError, AttributeError) as exc:
         raise AssetError(f"shipped data manifest {path} is unreadable ({exc}): {_FIX}") from None
     return data
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 @functools.lru_cache(maxsize=4096)

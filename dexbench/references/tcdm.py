@@ -50,7 +50,6 @@ What the importer does (each checked on the 36 shared files, see ``tests/test_tc
 from __future__ import annotations
 
 import functools
-import hashlib
 import io
 import math
 import os
@@ -65,6 +64,7 @@ from typing import Any, Literal, NoReturn
 import numpy as np
 
 from dexbench import paths
+from dexbench.assets.cache import sha256_file
 from dexbench.errors import AssetError, ReferenceFormatError
 from dexbench.references.reference import DEFAULT_FPS, Reference
 from dexbench.references.vividex import read_int, read_substeps
@@ -472,14 +472,6 @@ def load_tcdm(
 
 
 # ---------------------------------------------------------------------- cached import
-def _file_hash(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def load_tcdm_cached(
     path: str | os.PathLike[str],
     data_root: Path | str | None | Literal["auto"] = "auto",
@@ -501,7 +493,7 @@ def load_tcdm_cached(
         from dexbench.assets.objects.grab import load_grab_object
 
         asset_key = load_grab_object(entry.object, data_root).cache_key
-    key = {"kind": "tcdm", "importer": IMPORTER_VERSION, "sha256": _file_hash(p), "fps": fps,
+    key = {"kind": "tcdm", "importer": IMPORTER_VERSION, "sha256": sha256_file(p), "fps": fps,
            "pregrasp_key": PREGRASP_KEY, "asset": asset_key, "name": p.name}
 
     def build(tmp: Path) -> dict:

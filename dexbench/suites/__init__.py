@@ -145,9 +145,7 @@ def _manifests() -> list[dict]:
 def _fragility_notes(suite: str, tasks: list[str]) -> dict[str, str]:
     """Notes on the suite's tasks whose replay outcome flips under a 1e-9 start perturbation
     (`dexbench.evaluation.fragility`, published in ``dexbench/fragility/<suite>.json``)."""
-    from dexbench.evaluation.fragility import FRAGILITY_DIR
-
-    path = FRAGILITY_DIR / f"{suite}.json"
+    path = SUITE_DIR.parent / "fragility" / f"{suite}.json"  # = evaluation.fragility.FRAGILITY_DIR
     rows = json.loads(path.read_text())["tasks"] if path.is_file() else []
     return {r["task_id"]: (f"fragile: replay's success flips in {r['flips']} of {r['k']} runs from a "
                            f"start moved by {r['scale']:g} (docs/fragility-{suite}.md); its "

@@ -26,6 +26,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from dexbench.assets.cache import sha256_file
 from dexbench.references.reference import Reference
 
 FINGERPRINT_VERSION = 1
@@ -35,11 +36,7 @@ _DIR_ATTR = re.compile(r'\s(?:meshdir|texturedir|assetdir)="[^"]*"')
 
 @functools.lru_cache(maxsize=4096)
 def _file_sha(path: str, size: int, mtime_ns: int) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    return sha256_file(path)
 
 
 def file_sha256(path: Path) -> str:
