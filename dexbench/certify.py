@@ -13,13 +13,15 @@ Files (``out`` defaults to ``<cache>/certify/<name>``):
   ends, so a killed run resumes (``resume=True``) without redoing finished tasks;
 - ``<cache>/imported/certified/<object>__<reference>_certified.npz`` and that folder's
   ``index.json``: the certified references. They register like any imported reference:
-  ``DexBench/Relocate-mustard-s01_20200709_143211_certified-v0``.
+  ``DexBench/Relocate-mustard-s01_20200709_143211_certified-v1``.
 
 A certified reference is the oracle's episode: object poses and robot joints, keypoints and the
-exact actuator controls (``robot_ctrl``) at every control step. Frame 0 keeps the original
-placement (the reset settles the object from it exactly as in the original task), so the
-certified task starts from the same state, and `replay` — which commands ``robot_ctrl`` — re-runs
-the same physics bit for bit.
+exact actuator controls (``robot_ctrl``) at every control step. The oracle runs the task's seed-0
+episode as the suites define it (the default seeded start, `dexbench.tasks.starts`; ``env_kwargs``
+can ask for another, e.g. ``{"start": "nominal"}``). Frame 0 keeps where that episode placed the
+objects (the reset settles them from there exactly as in the original episode), and a certified
+task's default start is its nominal one, so it starts from the same state, and `replay` — which
+commands ``robot_ctrl`` — re-runs the same physics bit for bit.
 
 `publish` writes the derived numbers (no trajectories) to ``dexbench/certificates/<name>.json``,
 which is committed; `certificate_for` looks a task up there for the task card.
@@ -113,7 +115,9 @@ def _certified_reference(env: Any, trajectory: dict[str, Any], meta: dict[str, A
     ref = env.reference
     object_pos = rec.object_pos.copy()
     object_quat = rec.object_quat.copy()
-    object_pos[0], object_quat[0] = ref.object_pos[0], ref.object_quat[0]  # the placement
+    # Frame 0: where the episode placed the objects before settling (its drawn start), so the
+    # certified task's nominal start settles from there exactly as the episode did.
+    object_pos[0], object_quat[0] = env.start_draw["object_pos"], env.start_draw["object_quat"]
     hand = env.hand.name
     return Reference(
         object_ids=ref.object_ids, object_pos=object_pos, object_quat=object_quat, fps=ref.fps,
@@ -123,10 +127,12 @@ def _certified_reference(env: Any, trajectory: dict[str, Any], meta: dict[str, A
 
 
 def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | None = None,
-                 save: bool = True, index: bool = True) -> dict[str, Any]:
+                 save: bool = True, index: bool = True,
+                 env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
     """Certify one task (see the module docstring). Never raises for a task's own failure: the
     certificate then has ``certified: False`` and ``error``. ``save`` writes the certified
-    reference; ``index`` also rewrites the folder's index (one writer at a time)."""
+    reference; ``index`` also rewrites the folder's index (one writer at a time). ``env_kwargs``
+    go to ``gym.make`` (e.g. ``{"start": "nominal"}``)."""
     import gymnasium as gym
 
     import dexbench.registry  # noqa: F401 - registers the ids
@@ -137,7 +143,7 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
                             "settings": settings.to_dict(), "error": None}
     try:
         tid = parse_task_id(task_id)
-        env = gym.make(task_id).unwrapped
+        env = gym.make(task_id, **dict(env_kwargs or {})).unwrapped
         cert["object_asset"] = [o.source for o in env.task.objects]
         cert["fingerprint"] = env.fingerprint
         best = None

@@ -14,7 +14,7 @@ import pytest
 import dexbench.registry  # noqa: F401 - makes sure the entry point module imports
 from dexbench.errors import ActionError, DataRootError, ReferenceFormatError, UnknownTaskError
 
-TASK = "DexBench/Relocate-mustard-v0"
+TASK = "DexBench/Relocate-mustard-v1"
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +26,7 @@ def env():
 
 def test_make_in_fresh_interpreter_without_import():
     code = (
-        "import gymnasium as gym; e = gym.make('DexBench/Relocate-mustard-v0'); "
+        "import gymnasium as gym; e = gym.make('DexBench/Relocate-mustard-v1'); "
         "o, _ = e.reset(seed=0); e.step(e.action_space.sample()); print(o.shape)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -66,7 +66,7 @@ def test_info_and_metrics(env):
 
 def test_replay_lifts_builtin_mustard():
     e = gym.make(TASK)
-    e.reset(seed=0)
+    e.reset()  # the nominal start: replay is the reference's own recording there
     actions = e.unwrapped.reference_actions
     for k in range(1, e.unwrapped.horizon + 1):
         _, _, term, trunc, info = e.step(actions[k])
@@ -79,8 +79,8 @@ def test_replay_lifts_builtin_mustard():
 def test_residual_mode_zero_action_is_replay():
     a = gym.make(TASK, action_mode="residual")
     b = gym.make(TASK)
-    a.reset(seed=0)
-    b.reset(seed=0)
+    a.reset()
+    b.reset()
     # Both command the same controls (`DexEnv.ref_targets` are the float32 replay actions mapped
     # back), so the physics is the same bit for bit: exact equality, every step of the episode.
     # (Targets 2e-8 apart, the float32 rounding of the actions, grew to 3e-3 by step 19 through
@@ -95,14 +95,14 @@ def test_residual_mode_zero_action_is_replay():
     assert k == a.unwrapped.horizon  # replay tracks the whole reference
 
 
-def _rollout_digest(seed: int) -> tuple[str, int, str]:
-    """(digest of every observation and reward, steps, end reason) of one whole augmented episode
-    of seeded random actions, in a fresh interpreter. The episode ends when it ends (random
+def _rollout_digest(seed: int, start: str = "object") -> tuple[str, int, str]:
+    """(digest of every observation and reward, steps, end reason) of one whole episode from a
+    seeded start of mode ``start``, with seeded random actions, in a fresh interpreter. The episode ends when it ends (random
     actions knock the object off track after the pre-grasp phase, at step 19-24 here) and is
     never stepped past its end; the end itself is part of what must be reproducible."""
     code = f"""
 import gymnasium as gym, numpy as np, hashlib
-e = gym.make({TASK!r}, augment=True)
+e = gym.make({TASK!r}, start={start!r})
 o, _ = e.reset(seed={seed})
 h = hashlib.sha256(o.tobytes())
 rng = np.random.default_rng(0)
@@ -118,17 +118,18 @@ print(h.hexdigest(), k, info["terminated_reason"])
     return digest, int(steps), reason
 
 
-def test_bit_identical_across_processes(env):
-    first = _rollout_digest(3)
-    assert _rollout_digest(3) == first
+@pytest.mark.parametrize("start", ["object", "task"])
+def test_bit_identical_across_processes(env, start):
+    first = _rollout_digest(3, start)
+    assert _rollout_digest(3, start) == first
     # The episode ran past the pre-grasp phase and ended by a task rule (not a physics blow-up),
     # so the digest covers manipulation frames and the off-track check, not only the first steps.
     assert first[2] in ("off_track", "horizon") and first[1] > env.unwrapped.reference.pregrasp_step
-    assert _rollout_digest(4)[0] != first[0]  # augmentation depends on the seed
+    assert _rollout_digest(4, start)[0] != first[0]  # the start depends on the seed
 
 
 def test_same_seed_same_trajectory_in_process():
-    e = gym.make(TASK, augment=True)
+    e = gym.make(TASK, start="task+object")
     digests = []
     for _ in range(2):
         o, _ = e.reset(seed=11)
@@ -151,11 +152,11 @@ def test_wrong_action_shape_and_nan(env):
 
 def test_unknown_ids():
     with pytest.raises(gym.error.Error):
-        gym.make("DexBench/Relocate-notanobject-v0")
+        gym.make("DexBench/Relocate-notanobject-v1")
     from dexbench.tasks.factory import make_env
 
     with pytest.raises(UnknownTaskError, match="dexbench list"):
-        make_env("DexBench/Relocate-mustard-nosuchref-v0")
+        make_env("DexBench/Relocate-mustard-nosuchref-v1")
     with pytest.raises(UnknownTaskError, match="DexBench/<Family>"):
         make_env("Relocate_mustard")
 

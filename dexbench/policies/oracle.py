@@ -217,7 +217,7 @@ class OraclePolicy:
         cost = s.w_pos * np.linalg.norm(opos - ref_pos, axis=-1)
         cost += s.w_rot * _quat_angle(oquat, ref_quat) / math.pi
         q = qpos[..., env.index.robot_qpos]
-        qref = env.reference.robot_qpos[env.hand.name][env._frames[frames]]
+        qref = env._ep_ref_qpos[frames]  # this episode's joints (moved with a "task" start)
         if self._w_joint:
             cost += self._w_joint * np.mean((q - qref) ** 2, axis=-1)
         if self._w_tip or self._w_grasp:

@@ -184,7 +184,7 @@ def demonstrate(object_short: str, p: GraspParams, physical_only: bool = False,
         robot_qpos={"adroit": qpos}, robot_keypoints={"adroit": keypoints},
         pregrasp_step=pregrasp,
     )
-    env = DexEnv(Task(f"synthetic-{object_short}", RELOCATE, draft, hand, (asset,)))
+    env = DexEnv(Task(f"synthetic-{object_short}", RELOCATE, draft, hand, (asset,)), start="nominal")
     env.failure_distance = math.inf
     env.reset(seed=0)
     pos, rot = [start], [quat]

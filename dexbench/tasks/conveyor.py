@@ -20,12 +20,13 @@ Scene (world frame, SPEC §2; the table stays, the scene hook only adds):
 
 Episode: the belt speed is drawn at every ``reset`` from U[0.05, 0.083] m/s (Source 004: 3–5 m/min)
 with the environment's ``np_random`` (``reset(seed=s)`` is reproducible bit for bit;
-``options={"belt_speed": v}`` forces a speed). The object is placed on the belt with its origin at
-the region's entry edge (x = −0.35, y = 0, z = belt top + rest height), upright, its longer
-horizontal side along the belt (`start_quat`), tilted onto the facet it comes to rest on when set
-down upright (`rest_tilt`: identity for an object stable upright); during the 0.1 s settle of
-`DexEnv` the belt already runs, so at t = 0 the object rides at the belt speed, ≤ 8 mm past the
-edge.
+``options={"belt_speed": v}`` forces a speed). That speed is the task's whole start distribution:
+the seeded start modes of `dexbench.tasks.starts` do not apply (``start`` is ``"nominal"``). The
+object is placed on the belt with its origin at the region's entry edge (x = −0.35, y = 0, z = belt
+top + rest height), upright, its longer horizontal side along the belt (`start_quat`), tilted onto
+the facet it comes to rest on when set down upright (`rest_tilt`: identity for an object stable
+upright); during the 0.1 s settle of `DexEnv` the belt already runs, so at t = 0 the object rides
+at the belt speed, ≤ 8 mm past the edge.
 14 s = 560 control steps (Source 004's T); at 0.05 m/s the object needs those 14 s to cross the
 region.
 
@@ -292,7 +293,11 @@ class ConveyorEnv(DexEnv):
     """`DexEnv` with a driven belt: per-episode speed, belt contacts, Conveyor terminations."""
 
     def __init__(self, task, **kwargs) -> None:
-        super().__init__(task, **kwargs)
+        start = kwargs.pop("start", None)
+        if start not in (None, "nominal", "object"):
+            raise ValueError(f"start={start!r}: a Conveyor task draws its belt speed at reset; "
+                             "the object always enters the region at its edge (start='nominal')")
+        super().__init__(task, start="nominal", **kwargs)
         m = self.model
         self.failure_distance = math.inf  # no off-track rule: the belt carries the object
         self._belt_act = int(m.actuator(BELT_ACTUATOR).id)
@@ -341,7 +346,7 @@ class ConveyorEnv(DexEnv):
         self.belt_speed = speed
         self._set_belt_speed(speed)
         self._init_state = None  # the settled start depends on the speed: recompute it
-        return super().reset(seed=None, options=options)
+        return super().reset(seed=None)  # the belt speed is the start distribution
 
     def _initial_state(self, rng):
         state = super()._initial_state(rng)

@@ -30,14 +30,13 @@ from dexbench.errors import ActionError, ReferenceFormatError
 from dexbench.references.ref_contacts import CONTACT_THRESHOLD, surface_queries
 from dexbench.references.reference import Reference
 from dexbench.rewards import ComposedReward, StepContext
+from dexbench.tasks import starts
 from dexbench.tasks.family import EpisodeRecord, Family
 
 N_SUBSTEPS = 10
 FAILURE_DISTANCE = 0.25  # m, object–reference distance that ends an episode after pre-grasp
 RESIDUAL_SCALE = 0.1  # *choice*: residual actions span ±10 % of each control range
 SETTLE_STEPS = 40  # physics steps (0.1 s) that let the object settle at reset, hand held
-AUGMENT_YAW = math.pi / 12  # rad, ±15° (ViViDex augmentation), off by default
-AUGMENT_SHIFT = 0.05  # m, ± xy shift, off by default
 ENV_VERSION = 2
 _N_GROUPS = len(LINK_GROUPS)  # palm + five fingers
 _TABLE = _N_GROUPS  # contact code of the table in the per-geom contact lookup
@@ -69,10 +68,30 @@ class Task:
     objects: tuple  # ObjectAsset per reference object
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    out = np.empty(4)
-    mujoco.mju_mulQuat(out, a, b)
-    return out
+def _start_mode(task: Task, start: str | None, augment: bool | None) -> str:
+    """The env's start mode: ``start``, else the old ``augment`` flag (True = ``"task"``, False =
+    ``"nominal"``), else the task's default (`starts.DEFAULT_START`; ``"nominal"`` for a certified
+    reference, which is one recorded episode from its nominal start)."""
+    if augment is not None:
+        if start is not None:
+            raise ValueError("pass start=... or the old augment=..., not both")
+        start = "task" if augment else "nominal"
+    if start is None:
+        start = "nominal" if task.reference.meta.get("source") == "certified" else starts.DEFAULT_START
+    if start not in starts.START_MODES:
+        raise ValueError(f"start={start!r}: use one of {', '.join(starts.START_MODES)}")
+    return start
+
+
+def _episode_start(mode: str, options: dict | None) -> str:
+    """The start mode of one episode: ``mode`` unless ``options`` names one."""
+    if options:
+        if "augment" in options:
+            mode = "task" if options["augment"] else "nominal"
+        mode = options.get("start", mode)
+    if mode not in starts.START_MODES:
+        raise ValueError(f"options start={mode!r}: use one of {', '.join(starts.START_MODES)}")
+    return mode
 
 
 class DexEnv(gym.Env):
@@ -89,10 +108,11 @@ class DexEnv(gym.Env):
         task: Task,
         reward: str | None = None,
         action_mode: str = "absolute",
-        augment: bool = False,
+        augment: bool | None = None,
         render_mode: str | None = None,
         camera: str = "front",
         teleport_object: bool = False,
+        start: str | None = None,
     ) -> None:
         if action_mode not in ("absolute", "residual"):
             raise ValueError(f"action_mode={action_mode!r}: use 'absolute' or 'residual'")
@@ -104,7 +124,9 @@ class DexEnv(gym.Env):
         self.reference = task.reference
         self.hand = task.hand
         self.action_mode = action_mode
-        self.augment = augment
+        #: the start distribution `reset(seed=s)` draws from (`dexbench.tasks.starts`)
+        self.start = _start_mode(task, start, augment)
+        self.augment = self.start in ("task", "task+object")  # the old flag (an alias of start)
         self.render_mode = render_mode
         self.camera = camera
         self.teleport_object = teleport_object  # oracle: objects follow the reference exactly
@@ -123,6 +145,11 @@ class DexEnv(gym.Env):
         self._prepare_reference()
         self._define_spaces()
         self._init_state = None
+        self._nominal_ref = None  # the nominal episode reference (starts.EpisodeReference)
+        self._mounts = starts.find_mounts(self.model, self.index.robot_qpos, self.index.robot_dof) \
+            if self.start in ("task", "task+object") else None
+        #: what the last reset drew: mode, draws tried, yaw/shift, object placement (before settling)
+        self.start_draw: dict = {"mode": "nominal"}
         self.failure_distance = FAILURE_DISTANCE
         idx = self.index
         self._opos_idx = np.array([[a + i for i in range(3)] for a in idx.object_qpos])
@@ -153,7 +180,8 @@ class DexEnv(gym.Env):
         return {"task_id": self.task_id, "family": self.family.name,
                 "hand": [self.hand.name, self.hand.version], "object_mesh": self.object_mesh,
                 "horizon": self.horizon, "reward": self.reward_spec, "action_mode": self.action_mode,
-                "augment": bool(self.augment), "teleport_object": bool(self.teleport_object)}
+                "start": self.start, "start_version": starts.START_VERSION,
+                "teleport_object": bool(self.teleport_object)}
 
     @property
     def fingerprint(self) -> str:
@@ -282,30 +310,29 @@ class DexEnv(gym.Env):
             if lowest < 0.0:
                 self.data.qpos[self.index.object_qpos[k] + 2] -= lowest
 
-    def _initial_state(self, rng: np.random.Generator | None) -> np.ndarray:
+    def _initial_state(self, rng: np.random.Generator | None, mode: str | None = None) -> np.ndarray:
+        """Draw this episode's start (`dexbench.tasks.starts`): the episode reference (moved by a
+        rigid motion of the whole task in the ``task`` modes), the objects' start poses
+        (perturbed in the ``object`` modes), then 0.1 s of settling with the hand held; returns
+        the physics state. ``rng`` None (or ``mode`` ``"nominal"``): the nominal start."""
+        mode = mode or ("nominal" if rng is None else self.start)
         m, d, idx = self.model, self.data, self.index
+        if self._nominal_ref is None:
+            self._nominal_ref = starts.nominal_reference(self)
+        ep, draw = self._nominal_ref, {"mode": mode, "draws": 0}
+        if mode in ("task", "task+object"):
+            ep, draw = self._draw_task(rng, ep, draw)
+        starts.set_episode_reference(self, ep)
         mujoco.mj_resetData(m, d)
         d.qpos[idx.robot_qpos] = self._start_qpos
         d.ctrl[idx.actuators] = self._start_ctrl  # hold the start pose while the object settles
-        ref_pos, ref_quat = self.ref_object_pos.copy(), self.ref_object_quat.copy()
-        ref_kp, goal = self.ref_keypoints.copy(), self.goal.copy()
-        if rng is not None:
-            yaw = rng.uniform(-AUGMENT_YAW, AUGMENT_YAW)
-            shift = np.array([*rng.uniform(-AUGMENT_SHIFT, AUGMENT_SHIFT, 2), 0.0])
-            c, s = math.cos(yaw), math.sin(yaw)
-            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            qyaw = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
-            pivot = ref_pos[0, 0].copy()
-            pivot[2] = 0.0
-            ref_pos = (ref_pos - pivot) @ rot.T + pivot + shift
-            goal = (goal - pivot) @ rot.T + pivot + shift
-            for f in range(ref_quat.shape[0]):
-                for k in range(ref_quat.shape[1]):
-                    ref_quat[f, k] = _quat_mul(qyaw, ref_quat[f, k])
-        self._ep_ref_pos, self._ep_ref_quat = ref_pos, ref_quat
-        self._ep_ref_kp, self._ep_goal = ref_kp, goal
         for k in range(len(self.task.objects)):
-            self._set_object_pose(k, ref_pos[0, k], ref_quat[0, k])
+            self._set_object_pose(k, ep.object_pos[0, k], ep.object_quat[0, k])
+        if mode in ("object", "task+object"):
+            draw = self._draw_objects(rng, ep, draw)
+        # Where the objects were placed, before settling (a certified reference starts there).
+        self.start_draw = {**draw, "object_pos": d.qpos[self._opos_idx].copy(),
+                           "object_quat": d.qpos[self._oquat_idx].copy()}
         self._lift_out_of_table()
         mujoco.mj_step(m, d, nstep=SETTLE_STEPS)
         # Only the object settles: the robot starts exactly at the reference start pose.
@@ -315,6 +342,35 @@ class DexEnv(gym.Env):
         state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
         mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
         return state
+
+    def _draw_task(self, rng: np.random.Generator, nominal, draw: dict):
+        """(a): the nominal episode reference moved by `starts.draw_task`, redrawn while the moved
+        joints leave their ranges or the object leaves the table (nominal after MAX_DRAWS)."""
+        if self._mounts is None:
+            self._mounts = starts.find_mounts(self.model, self.index.robot_qpos, self.index.robot_dof)
+        for n in range(1, starts.MAX_DRAWS + 1):
+            g = starts.draw_task(rng, nominal.object_pos[0, 0])
+            ep = starts.moved_reference(self, nominal, g, self._mounts)
+            if starts.within_ranges(ep.qpos, self._mounts) and all(
+                    starts.on_table(p) for p in ep.object_pos[0]):
+                return ep, {**draw, "draws": n, "task_yaw": g.yaw, "task_shift": g.shift[:2]}
+        return nominal, {**draw, "draws": starts.MAX_DRAWS, "fallback": True}
+
+    def _draw_objects(self, rng: np.random.Generator, ep, draw: dict) -> dict:
+        """(b): the demonstration objects' start poses moved by `starts.draw_object` (the episode
+        reference and goal stay), redrawn while an object would start off the table or touching
+        the hand or another object (nominal poses after MAX_DRAWS)."""
+        objects = list(range(min(self.family.tracked_objects, len(self.task.objects))))
+        for n in range(1, starts.MAX_DRAWS + 1):
+            moves = [starts.draw_object(rng, ep.object_pos[0, k]) for k in objects]
+            for k, g in zip(objects, moves, strict=True):
+                self._set_object_pose(k, g.points(ep.object_pos[0, k]), g.quats(ep.object_quat[0, k]))
+            if starts.object_start_clear(self, objects):
+                return {**draw, "draws": draw["draws"] + n, "object_yaw": [g.yaw for g in moves],
+                        "object_shift": [g.shift[:2] for g in moves]}
+        for k in objects:
+            self._set_object_pose(k, ep.object_pos[0, k], ep.object_quat[0, k])
+        return {**draw, "draws": draw["draws"] + starts.MAX_DRAWS, "fallback": True}
 
     # ------------------------------------------------------------------ observation & context
     def _read(self) -> None:
@@ -383,17 +439,21 @@ class DexEnv(gym.Env):
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode. ``seed``: the start is drawn from the env's start distribution
+        (``start``, `dexbench.tasks.starts`) with this seed; None gives the nominal start.
+        ``options={"start": mode}`` overrides the mode for this episode (drawn from the env's
+        generator, seeded or not); the old ``{"augment": bool}`` means ``"task"`` / ``"nominal"``."""
         super().reset(seed=seed)
-        augment = self.augment if options is None else options.get("augment", self.augment)
-        if augment:
-            self._state0 = self._initial_state(self.np_random)
+        mode = _episode_start(self.start if seed is not None else "nominal", options)
+        if mode != "nominal":
+            self._state0 = self._initial_state(self.np_random, mode)
         else:
             if self._init_state is None:
                 self._init_state = self._initial_state(None)
-                self._init_refs = (self._ep_ref_pos, self._ep_ref_quat, self._ep_ref_kp,
-                                   self._ep_goal)
+                self._init_ref = starts.current_reference(self), self.start_draw
             self._state0 = self._init_state
-            self._ep_ref_pos, self._ep_ref_quat, self._ep_ref_kp, self._ep_goal = self._init_refs
+            starts.set_episode_reference(self, self._init_ref[0])
+            self.start_draw = self._init_ref[1]
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         mujoco.mj_setState(m, d, self._state0, mujoco.mjtState.mjSTATE_INTEGRATION)
