@@ -214,6 +214,8 @@ def _cmd_info(args: argparse.Namespace) -> int:
             ("fingerprint", env.fingerprint),
             ("certified", _certificate_text(str(tid), env.fingerprint)),
             ("fragility", _fragility_text(str(tid), env.fingerprint)),
+            ("start", _starts_text(env.start)),
+            *_start_rows(env, str(tid)),
         ]
     finally:
         env.close()
@@ -221,6 +223,37 @@ def _cmd_info(args: argparse.Namespace) -> int:
     for key, value in rows:
         print(f"{key:<{width}}  {value}")
     return 0
+
+
+def _starts_text(start: str) -> str:
+    from dexbench.tasks.starts import describe
+
+    return describe(start)
+
+
+def _start_rows(env: Any, task_id: str) -> list[tuple[str, str]]:
+    """Card rows on the reference's cut (Relocate), its settled start (DexYCB-derived) and whether
+    the suites leave it out (`dexbench.suites.reference_flags`)."""
+    from dexbench.suites import reference_flags
+    from dexbench.tasks import starts
+
+    rows = []
+    if env.family.name == "Relocate":
+        from dexbench.tasks.relocate import cut_text
+
+        rows.append(("relocate cut", cut_text(env.reference)))
+    if env.reference.meta.get("source") in starts.ANCHORED_SOURCES:
+        check = starts.settle_check(env)
+        verdict = "rests" if check["rests"] else "FLAGGED: does not rest"
+        rows.append(("settled start", f"re-anchored: moved {check['anchor_dz_cm']:+.1f} cm so the "
+                     f"object touches the table; {verdict} (moves {check['drift_cm']:.1f} cm, turns "
+                     f"{check['turn_deg']:.0f} deg in {starts.SETTLE_CHECK_S:g} s; limits "
+                     f"{100 * starts.SETTLE_DRIFT:.0f} cm, {starts.SETTLE_TURN:.0f} deg)"))
+    flags = reference_flags(task_id) if (env.family.name == "Relocate" or env.reference.meta.get(
+        "source") in starts.ANCHORED_SOURCES) else []
+    rows.append(("suites", "left out of the suites: " + "; ".join(flags) if flags
+                 else "eligible (reference not flagged)"))
+    return rows
 
 
 def _fragility_text(task_id: str, fingerprint: str) -> str:

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 from dexbench.task_id import KNOWN_HANDS, NAMESPACE, TaskId
 
-TASK_VERSION = 0
+#: The version of every task definition (the ids' ``-v<N>``); see docs/VERSIONING.md.
+TASK_VERSION = 1
 ENTRY_POINT = "dexbench.tasks.factory:make_env"
 #: Multi-finger hands (every family); the arm-and-gripper robots join only where listed.
 DEXTEROUS_HANDS = tuple(h for h in KNOWN_HANDS if h != "panda")

@@ -11,7 +11,7 @@ from dexbench.assets.objects import OBJECTS
 
 @pytest.mark.parametrize("short", [o.short for o in OBJECTS])
 def test_builtin_relocate_makes_and_steps(short):
-    env = gym.make(f"DexBench/Relocate-{short}-v0")
+    env = gym.make(f"DexBench/Relocate-{short}-v1")
     obs, info = env.reset(seed=0)
     assert env.unwrapped.reference.meta["source"] == "builtin"
     for _ in range(3):

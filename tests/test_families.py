@@ -15,13 +15,13 @@ from dexbench.evaluation import evaluate
 from dexbench.registry import RULES, list_tasks
 
 EXAMPLES = {
-    "Relocate": "DexBench/Relocate-mustard-v0",
-    "Track": "DexBench/Track-mustard-v0",
-    "Grasp": "DexBench/Grasp-mustard-v0",
-    "Pour": "DexBench/Pour-mustard-v0",
-    "PlaceInside": "DexBench/PlaceInside-mustard-v0",
-    "Bimanual": "DexBench/Bimanual-mustard-carry-shadow-v0",
-    "Conveyor": "DexBench/Conveyor-mustard-v0",
+    "Relocate": "DexBench/Relocate-mustard-v1",
+    "Track": "DexBench/Track-mustard-v1",
+    "Grasp": "DexBench/Grasp-mustard-v1",
+    "Pour": "DexBench/Pour-mustard-v1",
+    "PlaceInside": "DexBench/PlaceInside-mustard-v1",
+    "Bimanual": "DexBench/Bimanual-mustard-carry-shadow-v1",
+    "Conveyor": "DexBench/Conveyor-mustard-v1",
 }
 
 
@@ -61,7 +61,7 @@ def test_registry_size_with_the_shared_data(data_root):
 
 
 def test_bimanual_tracks_both_hands():
-    env = gym.make("DexBench/Bimanual-mustard-carry-shadow-v0")
+    env = gym.make("DexBench/Bimanual-mustard-carry-shadow-v1")
     obs, info = env.reset(seed=0)
     assert info["fingertip_pos"].shape == (10, 3) and info["palm_pos"].shape == (2, 3)
     u = env.unwrapped
@@ -77,7 +77,7 @@ def test_bimanual_tracks_both_hands():
 
 
 def test_handover_passes_the_object_between_hands():
-    env = gym.make("DexBench/Bimanual-tomato_soup_can-handover-shadow-v0").unwrapped
+    env = gym.make("DexBench/Bimanual-tomato_soup_can-handover-shadow-v1").unwrapped
     ref = env.reference
     pos = ref.object_pos[:, 0]
     mid = pos[len(pos) // 2]
@@ -94,14 +94,14 @@ def test_handover_passes_the_object_between_hands():
 
 
 def test_pour_and_place_inside_report_their_state():
-    env = gym.make("DexBench/Pour-mustard-v0")
+    env = gym.make("DexBench/Pour-mustard-v1")
     _, info = env.reset(seed=0)
     assert 0.0 <= info["tilt_deg"] < 20.0
     ref = env.unwrapped.reference
     from dexbench.metrics.pour import tilt_deg
 
     assert tilt_deg(ref.object_quat[-1, 0]) > 60.0  # the reference tilts the container
-    env = gym.make("DexBench/PlaceInside-tomato_soup_can-v0")
+    env = gym.make("DexBench/PlaceInside-tomato_soup_can-v1")
     _, info = env.reset(seed=0)
     assert info["inside"] is False
     u = env.unwrapped
@@ -115,7 +115,9 @@ def test_pour_and_place_inside_report_their_state():
 
 
 def test_grasp_reports_the_wrench_residual_and_the_oracle_tracks_perfectly():
-    result = evaluate(["DexBench/Grasp-mustard-v0", "DexBench/Track-banana-v0"], "reference", 1, 0)
+    # From the nominal start: a seeded one moves the object off the reference's first frame.
+    result = evaluate(["DexBench/Grasp-mustard-v1", "DexBench/Track-banana-v1"], "reference", 1, 0,
+                      env_kwargs={"start": "nominal"})
     grasp, track = (e["metrics"] for e in result["episodes"])
     assert np.isfinite(grasp["wrench_residual"]) and "hold_s" in grasp
     assert track["ADD_AUC"] == 1.0 and track["track_success"] == 1.0

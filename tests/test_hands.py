@@ -19,7 +19,7 @@ MOUNTED = [h for h in HAND_NAMES if h not in ("adroit", "adroit_left")]
 
 
 def _tid(hand: str) -> str:
-    return "DexBench/Relocate-mustard-v0" if hand == "adroit" else f"DexBench/Relocate-mustard-{hand}-v0"
+    return "DexBench/Relocate-mustard-v1" if hand == "adroit" else f"DexBench/Relocate-mustard-{hand}-v1"
 
 
 @pytest.mark.parametrize("hand", HAND_NAMES)
@@ -102,9 +102,9 @@ def test_unknown_hand_is_a_one_line_error_naming_the_hands():
     with pytest.raises(AssetError, match="choose one of adroit, adroit_left, shadow"):
         get_hand("inspire")
     with pytest.raises(UnknownTaskError, match="unknown hand 'inspire'"):
-        parse_task_id("DexBench/Relocate-mustard-builtin-inspire-v0")
+        parse_task_id("DexBench/Relocate-mustard-builtin-inspire-v1")
     with pytest.raises(UnknownTaskError, match="nor is 'inspire' a hand"):
-        load_task("DexBench/Relocate-mustard-inspire-v0")
+        load_task("DexBench/Relocate-mustard-inspire-v1")
 
 
 # ---------------------------------------------------------------- adroit_left: the mirror of adroit
@@ -285,9 +285,9 @@ def test_list_marks_and_filters_the_ids_that_need_menagerie(capsys):
 
     assert main(["list", "--family", "Bimanual", "--object", "mug", "--mark"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert "DexBench/Bimanual-mug-carry-adroit-v0" in lines
-    assert "DexBench/Bimanual-mug-carry-shadow-v0  [menagerie]" in lines
+    assert "DexBench/Bimanual-mug-carry-adroit-v1" in lines
+    assert "DexBench/Bimanual-mug-carry-shadow-v1  [menagerie]" in lines
     assert main(["list", "--menagerie", "no", "--source", "builtin"]) == 0
     pip_only = capsys.readouterr().out.split()
-    assert pip_only and all(t.endswith(("-v0",)) and not any(
+    assert pip_only and all(t.endswith(("-v1",)) and not any(
         h in t for h in ("shadow", "allegro", "leap", "robotiq")) for t in pip_only)

@@ -33,7 +33,7 @@ from dexbench.policies.protocol import (
 from dexbench.policies.remote import PolicyServerError, RemotePolicy
 from dexbench.policies.server import serve
 
-TASK = "DexBench/Relocate-mustard-v0"
+TASK = "DexBench/Relocate-mustard-v1"
 ROOT = Path(__file__).resolve().parent.parent
 
 # Seeds 100 and 200 misbehave on the server: the in-process evaluation never uses them.

@@ -12,7 +12,7 @@ Adroit palm + fingertip keypoints; the left hand follows the mirror image of a r
 Success: the Track gate and ADD-AUC over all objects and both hands' fingertips (M = 10 for
 five-finger hands); the episode fails when either hand loses its object (SPEC §4: any object
 0.25 m off its reference). Default reward: ``tracking``. Hands: ``shadow`` and ``allegro`` (the
-models with a left hand); the id's hand names the model, e.g. ``Bimanual-mustard-carry-shadow-v0``.
+models with a left hand); the id's hand names the model, e.g. ``Bimanual-mustard-carry-shadow-v1``.
 """
 
 from __future__ import annotations

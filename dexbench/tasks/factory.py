@@ -9,8 +9,9 @@ from dexbench.assets.objects import load_object
 from dexbench.errors import UnknownTaskError
 from dexbench.references import catalogue
 from dexbench.references.retarget import for_hand
-from dexbench.registry import RULES
+from dexbench.registry import RULES, TASK_VERSION
 from dexbench.task_id import parse_task_id
+from dexbench.tasks import starts
 from dexbench.tasks.env import DexEnv, Task
 
 #: family name → "module:attribute" of its `Family` (imported on first use).
@@ -34,14 +35,21 @@ def get_family(name: str):
     return getattr(importlib.import_module(module), attr)
 
 
-def load_task(task_id: str, object_mesh: str | None = None) -> Task:
+def load_task(task_id: str, object_mesh: str | None = None, reference_cut: bool = True) -> Task:
     """Resolve a task id into its family, reference, hand and object assets.
 
     ``object_mesh``: ``procedural`` or ``ycb``; by default the mesh the reference source is defined
     with (`catalogue.SOURCE_MESH`: built-in → procedural, DexYCB-derived → ycb, a missing scan
-    being an error).
+    being an error). The steps: the catalogue reference; DexYCB-derived ones re-anchored on the
+    table (`starts.anchor_on_table`); the family's own reference (``make_reference``); retargeted
+    to the hand (`for_hand`, shipped for built-in tasks); then the family's cut
+    (``cut_reference``, Relocate's 0.1 m rise; ``reference_cut=False`` skips it).
     """
     tid = parse_task_id(task_id)
+    if tid.version != TASK_VERSION:
+        raise UnknownTaskError(
+            f"{task_id!r}: DexBench tasks are v{TASK_VERSION}; v{tid.version} is not loadable "
+            f"any more (write -v{TASK_VERSION}; what changed: docs/VERSIONING.md)")
     family = get_family(tid.family)
     rule = RULES[family.name]
     synthetic = tid.reference in rule.synthetic
@@ -70,6 +78,7 @@ def load_task(task_id: str, object_mesh: str | None = None) -> Task:
     if entry.source == "certified":
         mesh = object_mesh or reference.meta.get("object_mesh", "ycb")
     objects = tuple(load_object(oid, mesh=mesh) for oid in reference.object_ids)
+    reference = starts.anchor_on_table(reference, objects[0])  # DexYCB-derived only
     shipped_as = f"{entry.name}-{entry.object}"
     if family.make_reference is not None:
         extra = {"name": tid.reference} if synthetic else {}
@@ -78,11 +87,15 @@ def load_task(task_id: str, object_mesh: str | None = None) -> Task:
         shipped_as = f"{family.name.lower()}-{tid.reference}-{entry.object}"
     # Built-in tasks on the procedural meshes use the shipped joint trajectories of every hand.
     shipped = shipped_as if builtin and mesh == "procedural" else None
-    return Task(str(tid), family, for_hand(reference, hand, shipped_as=shipped), hand, objects)
+    reference = for_hand(reference, hand, shipped_as=shipped)
+    if family.cut_reference is not None and reference_cut:
+        reference = family.cut_reference(reference)  # after for_hand: shipped data stays valid
+    return Task(str(tid), family, reference, hand, objects)
 
 
-def make_env(task_id: str, object_mesh: str | None = None, **kwargs) -> DexEnv:
-    """``gymnasium.make`` entry point: ``object_mesh`` picks the object meshes (`load_task`); the
-    other ``kwargs`` go to `DexEnv` (reward, action_mode, ...)."""
-    task = load_task(task_id, object_mesh=object_mesh)
+def make_env(task_id: str, object_mesh: str | None = None, reference_cut: bool = True,
+             **kwargs) -> DexEnv:
+    """``gymnasium.make`` entry point: ``object_mesh`` and ``reference_cut`` go to `load_task`;
+    the other ``kwargs`` to `DexEnv` (reward, action_mode, start, ...)."""
+    task = load_task(task_id, object_mesh=object_mesh, reference_cut=reference_cut)
     return (task.family.env_class or DexEnv)(task, **kwargs)

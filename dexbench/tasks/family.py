@@ -53,7 +53,11 @@ class Family:
     build a belt motion) before it is retargeted to ``hand``; it may return new objects too, as
     ``(reference, objects)``; ``final_metrics(env)`` adds numbers that need the live simulation
     (e.g. the contact wrench at the end) to ``episode_metrics``; ``tracked_objects``: how many
-    leading objects end the episode when they leave their reference (SPEC §4: 0.25 m).
+    leading objects end the episode when they leave their reference (SPEC §4: 0.25 m) — they are
+    also the objects a seeded start perturbs (`dexbench.tasks.starts`).
+    ``cut_reference(ref)`` shortens the *retargeted* reference (Relocate: ViViDex's cut where the
+    object has risen 0.1 m); it runs after `dexbench.references.retarget.for_hand`, so the shipped
+    joint trajectories, keyed by the uncut reference's keypoints, stay valid.
     """
 
     name: str
@@ -70,6 +74,7 @@ class Family:
     final_metrics: Callable[[Any], dict[str, float]] | None = None
     tracked_objects: int = 1
     two_hands: bool = False  # the id's hand names a model; the task uses its right + left hands
+    cut_reference: Callable[[Reference], Reference] | None = None
 
     def horizon(self, ref: Reference) -> int:
         """Control steps per episode: the reference length, padded (by holding the last frame) so
