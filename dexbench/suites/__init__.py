@@ -3,17 +3,22 @@
 A manifest (``dexbench/suites/<name>.json``) holds ``name``, ``version``, ``description``,
 ``requires`` (``"pip"``: nothing but the pip-installed dependencies — no data root, no Menagerie
 model; ``"none"``: the same, older spelling; or ``"DEXBENCH_DATA"``), ``seed`` and ``episodes``
-(per task) and ``tasks``: task ids. ``splits`` names subsets (seen/unseen objects or subjects)
-as lists of ids. An optional ``"require_certified": true`` makes `check_available` refuse the
-suite unless every task has a published oracle certificate of success
-(`dexbench.certify.certificate_for`).
+(per task: episode i of every task runs ``reset(seed=seed + i)``, ``EPISODES`` = 10 of them),
+``start`` (the start mode those seeds draw from: the tasks' default, ``"object"``, see
+`dexbench.tasks.starts`) and ``tasks``: task ids. A task is left out of every suite when its
+reference is flagged (`reference_flags`: a Relocate reference whose object never rises 0.1 m, a
+DexYCB-derived one whose object does not rest where it starts). ``splits`` names subsets
+(seen/unseen objects or subjects) as lists of ids. An optional ``"require_certified": true`` makes
+`check_available` refuse the suite unless every task has a published oracle certificate of
+success (`dexbench.certify.certificate_for`).
 `write_manifests` regenerates them from the registry (``python -m dexbench.suites --write``, with
-the shared data present; ``write_manifests(names=...)`` only the named ones); a changed task list
-means a new suite ``version``.
+the shared data present; ``write_manifests(names=...)`` only the named ones); a changed task list,
+seed, episode count or start mode means a new suite ``version`` (docs/VERSIONING.md).
 """
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +30,8 @@ SUITE_DIR = Path(__file__).parent
 VIVIDEX_OBJECTS = ("mustard", "tomato_soup_can", "sugar_box", "extra_large_clamp", "mug")
 #: DexYCB subjects seen in training for the subject split (*choice*: 01–06 seen, 07–08 unseen).
 SEEN_SUBJECTS = (1, 2, 3, 4, 5, 6)
+#: Episodes per task of every suite (seeds ``seed`` … ``seed + EPISODES − 1``).
+EPISODES = 10
 
 
 @dataclass(frozen=True)
@@ -42,6 +49,13 @@ class Suite:
     require_certified: bool = False
     #: task id → a caveat (e.g. a task whose outcome flips under a 1e-9 start perturbation)
     notes: dict[str, str] = field(default_factory=dict)
+    #: the start mode the seeds draw from (the tasks' default; `dexbench.tasks.starts`)
+    start: str = "object"
+
+    @property
+    def seeds(self) -> tuple[int, ...]:
+        """The episode seeds of every task: ``seed`` … ``seed + episodes − 1``."""
+        return tuple(range(self.seed, self.seed + self.episodes))
 
     def split(self, name: str | None) -> tuple[str, ...]:
         """The task ids of a split (all tasks for None)."""
@@ -67,7 +81,8 @@ def load_suite(name: str) -> Suite:
     return Suite(raw["name"], int(raw["version"]), raw["description"], raw["requires"],
                  int(raw["seed"]), int(raw["episodes"]), tuple(raw["tasks"]),
                  {k: tuple(v) for k, v in raw.get("splits", {}).items()},
-                 bool(raw.get("require_certified", False)), dict(raw.get("notes", {})))
+                 bool(raw.get("require_certified", False)), dict(raw.get("notes", {})),
+                 str(raw.get("start", "object")))
 
 
 def check_available(suite: Suite, task_ids: tuple[str, ...]) -> None:
@@ -93,50 +108,94 @@ def check_available(suite: Suite, task_ids: tuple[str, ...]) -> None:
                 "--tasks ID --publish dexbench/certificates/NAME.json`, or drop them")
 
 
+def reference_flags(task_id: str) -> list[str]:
+    """Why a task's reference is left out of the suites (empty: it is not): a Relocate reference
+    whose object never rises 0.1 m (no ViViDex cut), or a DexYCB-derived reference whose object,
+    re-anchored on the table, still moves or turns while it settles (`starts.settle_check`).
+    Judged on the reference's Adroit Relocate task whatever the id's family and hand (the hand
+    held at its start pose), cached per reference in this process."""
+    from dexbench.task_id import parse_task_id
+
+    tid = parse_task_id(task_id)
+    rise, rest = _reference_flags(tid.object, tid.reference, tid.version)
+    return [f for f in ((rise if tid.family == "Relocate" else None), rest) if f]
+
+
+@functools.cache
+def _reference_flags(obj: str, reference: str, version: int) -> tuple[str | None, str | None]:
+    """(why the Relocate cut fails, why the start does not rest), None where it does not."""
+    from dexbench.task_id import TaskId
+    from dexbench.tasks import starts
+    from dexbench.tasks.factory import make_env
+
+    env = make_env(str(TaskId("Relocate", obj, reference, "adroit", version)), start="nominal")
+    try:
+        rise = rest = None
+        cut = env.reference.meta.get("relocate_cut") or {}
+        if "frame" in cut and cut["frame"] is None:
+            rise = f"the object never rises 10 cm (at most {100 * cut['max_rise_m']:.1f} cm)"
+        if env.reference.meta.get("source") in starts.ANCHORED_SOURCES:
+            check = starts.settle_check(env)
+            if not check["rests"]:
+                rest = (f"the object does not rest where it starts (it moves "
+                        f"{check['drift_cm']:.1f} cm and turns {check['turn_deg']:.0f} deg in "
+                        f"{starts.SETTLE_CHECK_S:g} s)")
+        return rise, rest
+    finally:
+        env.close()
+
+
 def _manifests() -> list[dict]:
-    """Every suite, computed from the registry (needs the shared data for the DexYCB/TCDM ones)."""
+    """Every suite, computed from the registry (needs the shared data for the DexYCB/TCDM ones);
+    tasks on flagged references (`reference_flags`) are left out."""
     from dexbench.registry import list_tasks
 
-    def ids(**kw) -> list[str]:
-        return [e.id for e in list_tasks(**kw)]
+    def ok(entries):
+        return [e for e in entries if not (e.task.family == "Relocate" or e.source == "dexycb")
+                or not reference_flags(e.id)]
 
-    dex = list_tasks(family="Relocate", source="dexycb", hand="adroit")
+    def ids(**kw) -> list[str]:
+        return [e.id for e in ok(list_tasks(**kw))]
+
+    dex = ok(list_tasks(family="Relocate", source="dexycb", hand="adroit"))
     builtin_families = ("Relocate", "Track", "Grasp", "Pour", "PlaceInside", "Bimanual", "Conveyor")
-    default = [e.id for e in list_tasks(family="Relocate", source="builtin", hand="adroit")]
+    default = [e.id for e in ok(list_tasks(family="Relocate", source="builtin", hand="adroit"))]
     # Bimanual's "adroit" is the Adroit pair (adroit + adroit_left): no Menagerie model needed.
     default += [e.id for f in builtin_families[1:] for e in list_tasks(family=f, source="builtin")
                 if e.task.hand == "adroit" and e.task.object in VIVIDEX_OBJECTS]
-    cross = [e.id for e in list_tasks(family="Relocate", source="builtin")]
-    cross += [e.id for e in list_tasks(family="Relocate", source="dexycb")
+    cross = [e.id for e in ok(list_tasks(family="Relocate", source="builtin"))]
+    cross += [e.id for e in ok(list_tasks(family="Relocate", source="dexycb"))
               if e.task.object in VIVIDEX_OBJECTS and e.subject == 1]
     five = [e for e in dex if e.task.object in VIVIDEX_OBJECTS]
+    flagged = "; tasks on flagged references (task card) left out"
     return [
-        {"name": "default", "requires": "pip", "episodes": 1,
+        {"name": "default", "requires": "pip",
          "description": "built-in references and pip packages only (runs on a fresh machine: no "
-                        "DEXBENCH_DATA, no Menagerie model): Relocate on every object, every other "
-                        "family on ViViDex's five objects; Adroit (the Adroit pair adroit + "
-                        "adroit_left for Bimanual)",
+                        "DEXBENCH_DATA, no Menagerie model): Relocate on every object whose "
+                        "built-in reference rises 10 cm, every other family on ViViDex's five "
+                        "objects; Adroit (the Adroit pair adroit + adroit_left for Bimanual)",
          "tasks": default,
          "splits": {"relocate": [t for t in default if "/Relocate-" in t]},
          "notes": _fragility_notes("default", default)},
-        {"name": "dexycb-relocate-5", "requires": "DEXBENCH_DATA", "episodes": 1,
-         "description": "ViViDex's five DexYCB objects, every DexYCB-derived reference, Adroit",
+        {"name": "dexycb-relocate-5", "requires": "DEXBENCH_DATA",
+         "description": "ViViDex's five DexYCB objects, every DexYCB-derived reference, Adroit"
+                        + flagged,
          "tasks": [e.id for e in five],
          "splits": {"seen_subjects": [e.id for e in five if e.subject in SEEN_SUBJECTS],
                     "unseen_subjects": [e.id for e in five if e.subject not in SEEN_SUBJECTS]}},
-        {"name": "dexycb-relocate", "requires": "DEXBENCH_DATA", "episodes": 1,
-         "description": "every DexYCB-derived Relocate reference, Adroit",
+        {"name": "dexycb-relocate", "requires": "DEXBENCH_DATA",
+         "description": "every DexYCB-derived Relocate reference, Adroit" + flagged,
          "tasks": [e.id for e in dex],
          "splits": {"seen_objects": [e.id for e in dex if e.task.object in VIVIDEX_OBJECTS],
                     "unseen_objects": [e.id for e in dex if e.task.object not in VIVIDEX_OBJECTS],
                     "seen_subjects": [e.id for e in dex if e.subject in SEEN_SUBJECTS],
                     "unseen_subjects": [e.id for e in dex if e.subject not in SEEN_SUBJECTS]}},
-        {"name": "tcdm", "requires": "DEXBENCH_DATA", "episodes": 1,
+        {"name": "tcdm", "requires": "DEXBENCH_DATA",
          "description": "GRAB mocap object trajectories (TCDM), Track, Adroit",
          "tasks": ids(family="Track", source="tcdm")},
-        {"name": "cross-hand", "requires": "DEXBENCH_DATA", "episodes": 1,
+        {"name": "cross-hand", "requires": "DEXBENCH_DATA",
          "description": "the same references on every hand: built-in Relocate and the subject-01 "
-                        "DexYCB references of the five ViViDex objects",
+                        "DexYCB references of the five ViViDex objects" + flagged,
          "tasks": cross,
          "splits": {h: [t for t in cross if _hand(t) == h] for h in _hands()}},
     ]
@@ -168,18 +227,25 @@ def _hands() -> tuple[str, ...]:
 
 
 def write_manifests(seed: int = 0, names: tuple[str, ...] | None = None) -> list[Path]:
-    """Regenerate every manifest (or those in ``names``); bump ``version`` where the task list
-    changed."""
+    """Regenerate every manifest (or those in ``names``); bump ``version`` where what the suite
+    runs changed: its task list, seed, episodes or start mode."""
+    from dexbench.tasks.starts import DEFAULT_START
+
     out = []
     for m in _manifests():
         if names is not None and m["name"] not in names:
             continue
         path = SUITE_DIR / f"{m['name']}.json"
         old = json.loads(path.read_text()) if path.is_file() else None
-        version = 1 if old is None else old["version"] + (old["tasks"] != m["tasks"])
+        run = {"seed": seed, "episodes": EPISODES, "start": DEFAULT_START, "tasks": m["tasks"]}
+        changed = old is None or any(old.get(k, "object" if k == "start" else None) != v
+                                     for k, v in run.items())
+        version = 1 if old is None else old["version"] + changed
         doc = {"name": m["name"], "version": version, "description": m["description"],
-               "requires": m["requires"], "seed": seed, "episodes": m["episodes"],
-               "tasks": m["tasks"], "splits": m.get("splits", {})}
+               "requires": m["requires"], "seed": seed, "episodes": EPISODES,
+               "start": DEFAULT_START, "tasks": m["tasks"], "splits": m.get("splits", {})}
+        if m.get("notes"):
+            doc["notes"] = m["notes"]
         path.write_text(json.dumps(doc, indent=1) + "\n")
         out.append(path)
     return out
