@@ -97,9 +97,10 @@ def test_residual_mode_zero_action_is_replay():
 
 def _rollout_digest(seed: int, start: str = "object") -> tuple[str, int, str]:
     """(digest of every observation and reward, steps, end reason) of one whole episode from a
-    seeded start of mode ``start``, with seeded random actions, in a fresh interpreter. The episode ends when it ends (random
-    actions knock the object off track after the pre-grasp phase, at step 19-24 here) and is
-    never stepped past its end; the end itself is part of what must be reproducible."""
+    seeded start of mode ``start``, with seeded random actions, in a fresh interpreter. The
+    episode ends when it ends (random actions knock the object off track after the pre-grasp
+    phase) and is never stepped past its end; the end itself is part of what must be
+    reproducible."""
     code = f"""
 import gymnasium as gym, numpy as np, hashlib
 e = gym.make({TASK!r}, start={start!r})

@@ -111,7 +111,7 @@ def test_store_round_trip(tmp_path):
     assert raw.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     row = raw.execute("SELECT task_version, episode_index, metrics FROM episodes WHERE seed = 0")
     version, index, metrics = row.fetchone()
-    assert (version, index) == (0, 0) and json.loads(metrics)["E_o_cm"] is None  # strict JSON
+    assert (version, index) == (1, 0) and json.loads(metrics)["E_o_cm"] is None  # strict JSON
 
 
 def test_store_unique_task_seed(tmp_path):

@@ -8,7 +8,8 @@ Inputs, each hashed in a fixed order (sha256):
    float32 precision (*choice*: a derived reference computed on another CPU may differ in its last
    bits of float64; that is not a different task);
 3. the task config: id, family, hand (name and version), object mesh kind, horizon and the env
-   options that change an episode (reward spec, action mode, augmentation).
+   options that change an episode (reward spec, action mode, start mode and the start
+   distribution's version, `dexbench.tasks.starts`).
 
 Two runs whose fingerprints differ ran different tasks; results are then not compared.
 """

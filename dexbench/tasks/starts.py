@@ -27,6 +27,15 @@ Start modes (``DexEnv(start=...)``, ``reset(options={"start": ...})``):
   keypoints (tests/test_starts.py). Hands without a mount (Panda) reject ``"task"``.
 - ``"task+object"``: (a), then (b) on the moved task.
 
+Draws come from the env's generator seeded by ``reset(seed=s)`` and nothing else, so a seed means
+the same draw in every task (paired comparisons across tasks and hands; a suite's 10 seeds are 10
+fixed perturbations). (a) is physically the nominal task moved, up to the virtual arm's
+joint-space dynamics (its servos and damping act per Euler angle), so chaotic contact episodes can
+end differently: replay on ``default`` scores 0.72 from the nominal start and 0.63 under (a)
+(3 seeds per task), against 0.26 under (b) (seeds 0–9; Relocate 0.45 SR10, 0.34 SR3: for large
+or forgiving objects the closing hand still catches an object 1–3 cm off; ±5 cm shifts only lower
+Relocate to 0.37, so the magnitudes stay ViViDex's).
+
 Draws that would not give a sound start are redrawn (up to ``MAX_DRAWS``, from the same seeded
 generator, so a seed still fixes the start): an object start off the table top or touching the
 hand or another object at the start pose, or (a) joint targets outside the joint ranges. If none
