@@ -388,13 +388,18 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         check_available(suite, tuple(task_ids))
         seed = suite.seed if seed is None else seed
         episodes = suite.episodes if episodes is None else episodes
+        start = suite.start
         suite = {"name": suite.name if args.split is None else f"{suite.name}:{args.split}",
                  "version": suite.version}
     else:
-        task_ids = args.task
+        task_ids, start = args.task, None
     seed = 0 if seed is None else seed
     episodes = 1 if episodes is None else episodes
     env_kwargs: dict[str, Any] = {}
+    from dexbench.tasks.starts import DEFAULT_START
+
+    if start not in (None, DEFAULT_START):  # a suite on another start than the tasks' default
+        env_kwargs["start"] = start
     if args.reward:
         env_kwargs["reward"] = args.reward
     if args.action_mode:

@@ -60,6 +60,18 @@ def test_object_start_moves_the_object_only():
     assert len({tuple(np.round(p, 6)) for p in seen}) == len(seen)  # each seed its own start
 
 
+def test_unsound_object_starts_are_rejected():
+    env = make_env(TASK)
+    env.reset()
+    pos, quat = env._ep_ref_pos[0, 0].copy(), env._ep_ref_quat[0, 0].copy()
+    env._set_object_pose(0, pos, quat)
+    assert starts.object_start_clear(env, [0])
+    env._set_object_pose(0, env._ep_ref_kp[0, 1], quat)  # in the thumb
+    assert not starts.object_start_clear(env, [0])
+    env._set_object_pose(0, pos + [0.5, 0.0, 0.0], quat)  # past the table's edge
+    assert not starts.object_start_clear(env, [0])
+
+
 def test_task_start_moves_everything_rigidly_and_replay_still_works():
     env = make_env(TASK, start="task")
     nominal = _start(env)
@@ -279,3 +291,14 @@ def test_task_card_shows_the_start_the_cut_and_the_flags(capsys, data_root):
     for text in ("start ", "(b) object yaw", "relocate cut", "settled start", "FLAGGED",
                  "left out of the suites"):
         assert text in card, text
+
+
+def test_the_leaderboard_accepts_only_the_suites_own_start():
+    from dexbench.leaderboard.validate import Rejected, _check_privileged
+    from dexbench.suites import load_suite
+
+    suite = load_suite("default")
+    _check_privileged({"env_kwargs": {"start": suite.start}}, "state", suite)
+    for other in ({"start": "nominal"}, {"start": "task"}, {"reference_cut": False}):
+        with pytest.raises(Rejected, match="change the task"):
+            _check_privileged({"env_kwargs": other}, "state", suite)

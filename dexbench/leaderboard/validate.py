@@ -133,7 +133,7 @@ def _load(path: Path) -> Submission:
         raise Rejected(NO_PROVENANCE)
     _check_provenance_fields(config["provenance"])
     suite = _check_suite(config, suite_name)
-    _check_privileged(config, meta["policy_type"])
+    _check_privileged(config, meta["policy_type"], suite)
     episodes = _check_episodes(data.get("episodes"), suite)
     _check_task_provenance(config["provenance"], episodes, suite.tasks)
     stored = data.get("summary")
@@ -237,12 +237,16 @@ def _check_suite(config: dict[str, Any], suite_name: str) -> Any:
     return suite
 
 
-def _check_privileged(config: dict[str, Any], policy_type: str) -> None:
+def _check_privileged(config: dict[str, Any], policy_type: str, suite: Any = None) -> None:
     env_kwargs = config.get("env_kwargs") or {}
     if not isinstance(env_kwargs, dict):
         raise Rejected("config.env_kwargs is not a mapping")
+    # The suite's own start mode is what `dexbench evaluate --suite` passes when it is not the
+    # tasks' default; any other start changes the task.
+    suite_start = getattr(suite, "start", None)
     changed = sorted(k for k in env_kwargs if k not in TASK_NEUTRAL_ENV_KWARGS
-                     and k not in PRIVILEGED_ENV_KWARGS)
+                     and k not in PRIVILEGED_ENV_KWARGS
+                     and not (k == "start" and env_kwargs[k] == suite_start))
     if changed:
         raise Rejected(f"env options {', '.join(changed)} change the task: the suite allows only "
                        f"{', '.join(TASK_NEUTRAL_ENV_KWARGS)}")
