@@ -101,11 +101,11 @@ def load_object(
     """
     from dexbench.assets.objects.grab import load_grab_object, parse_grab_name
 
+    grab = parse_grab_name(name)
+    if grab is not None and mesh in (*MESH_KINDS, "grab"):  # the factory passes "grab" for TCDM
+        return load_grab_object(grab, data_root)
     if mesh not in MESH_KINDS:
         raise AssetError(f"object_mesh={mesh!r}: use one of {', '.join(MESH_KINDS)}")
-    grab = parse_grab_name(name)
-    if grab is not None:
-        return load_grab_object(grab, data_root)
     info = lookup(name)
     if mesh == "procedural" or (mesh == "auto" and not prefer_real):
         return _load(info.ycb_name, None, str(cache_dir()))
