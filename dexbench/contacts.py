@@ -13,6 +13,8 @@ Forces come from the constraint solver: with elliptic friction cones (DexBench's
 contact-frame force is ``efc_force[efc_address : efc_address + dim]`` (normal, then tangential);
 with pyramidal cones `mujoco.mj_contactForce` converts it. MuJoCo's contact normal points from
 geom1 to geom2 and the force acts on geom2, so both flip when the object is geom1.
+
+`hand_object_penetration` gives the deepest hand–object penetration of the current state (m).
 """
 
 from __future__ import annotations
@@ -97,3 +99,19 @@ def hand_object_contacts(model: mujoco.MjModel, data: mujoco.MjData, geom_link: 
         friction_force=friction, link=np.where(obj2[rows], link[rows, 0], link[rows, 1]),
         obj=np.where(obj2[rows], obj[rows, 1], obj[rows, 0]),
     )
+
+
+def hand_object_penetration(data: mujoco.MjData, geom_link: np.ndarray, geom_object: np.ndarray,
+                            obj: int = 0) -> float:
+    """Deepest hand–object penetration now (m, ≥ 0): −min MuJoCo contact ``dist`` over the contacts
+    between a hand geom (link group ≥ 0) and a geom of object ``obj``; 0 without penetration (a
+    contact inside its margin has ``dist`` > 0 and does not count)."""
+    n = data.ncon
+    if not n:
+        return 0.0
+    geom = data.contact.geom[:n]
+    link, on = geom_link[geom], geom_object[geom] == obj  # (n, 2)
+    pair = ((link[:, 0] >= 0) & on[:, 1]) | ((link[:, 1] >= 0) & on[:, 0])
+    if not pair.any():
+        return 0.0
+    return max(0.0, -float(data.contact.dist[:n][pair].min()))

@@ -28,9 +28,11 @@ def test_relocate_metrics_hand_computed():
     assert m["SR10"] == 1.0 and m["SR3"] == 1.0  # final error 2 cm
     assert m["SR3_contact"] == 1.0
     assert m["E_o_cm"] == pytest.approx((0.5 + 2.0) / 2)
-    assert m["E_h_cm"] == pytest.approx((0 + 10 + 2 + 6) / 4)
+    # E_h and SR_h run over the manipulation frames only (ViViDex); the pre-grasp 0 and 10 cm
+    # frames no longer count (before: (0 + 10 + 2 + 6)/4 = 4.5 cm over every frame).
+    assert m["E_h_cm"] == pytest.approx((2 + 6) / 2)
     assert m["SR_o"] == pytest.approx(0.5)  # 0.5 cm ok, 2 cm not
-    assert m["SR_h"] == pytest.approx(0.5)  # 0 and 2 cm ok, 10 and 6 cm not
+    assert m["SR_h"] == pytest.approx(0.5)  # 2 cm ok, 6 cm not
     # Near miss: final error 3.5 cm fails SR3 but passes SR10; no thumb contact fails *_contact.
     obj[3, 0] = 0.035
     m = relocate_metrics(obj, ref, tips, tips_ref, manip, goal, np.array([0, 0, 1, 1, 0, 0], bool))

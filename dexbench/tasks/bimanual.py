@@ -10,9 +10,10 @@ Adroit palm + fingertip keypoints; the left hand follows the mirror image of a r
   carries it to −x.
 
 Success: the Track gate and ADD-AUC over all objects and both hands' fingertips (M = 10 for
-five-finger hands); the episode fails when either hand loses its object (SPEC §4: any object
-0.25 m off its reference). Default reward: ``tracking``. Hands: ``shadow`` and ``allegro`` (the
-models with a left hand); the id's hand names the model, e.g. ``Bimanual-mustard-carry-shadow-v0``.
+five-finger hands), over the whole horizon; ``info["is_success"]``: the gate so far. The episode
+fails when either hand loses its object (SPEC §4: any object 0.25 m off its reference). Default
+reward: ``tracking``. Hands: ``shadow`` and ``allegro`` (the models with a left hand); the id's
+hand names the model, e.g. ``Bimanual-mustard-carry-shadow-v0``.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from dexbench.references.reference import Reference
 from dexbench.references.retarget import mirrored, source_keypoints
 from dexbench.references.segments import moves
 from dexbench.tasks.family import Family
-from dexbench.tasks.track import track_episode_metrics
+from dexbench.tasks.track import track_episode_metrics, track_step_success
 
 REFERENCES = ("carry", "handover")
 CARRY_DX = 0.16  # m, objects' start offset from the centre (carry)
@@ -116,6 +117,7 @@ BIMANUAL = Family(
     default_reward="tracking",
     metrics=lambda rec: track_episode_metrics(rec, n_objects=rec.object_pos.shape[1]),
     success_key="track_success",
+    step_success=lambda rec: track_step_success(rec, n_objects=rec.object_pos.shape[1]),
     make_reference=bimanual_reference,
     tracked_objects=2,
     two_hands=True,

@@ -38,7 +38,9 @@ Termination (failure), checked after every step; no off-track rule (``failure_di
   (|y| > 0.12 m) or below the belt top (it fell). "Grasped" here = thumb + another finger touch
   the object and the object does not touch the belt.
 Success and metrics: `dexbench.metrics.conveyor` (held within 2 cm of the gripper point at the
-end, no arm-link–object contact before the grasp). Default reward ``conveyor``.
+end, no arm-link–object contact before the grasp). ``info["is_success"]``: the same test on the
+episode so far (held now, no arm-link contact before the first held frame, no failure). Default
+reward ``conveyor``.
 
 Reference (`conveyor_reference`): the object riding the belt at the nominal mid speed
 ``NOMINAL_SPEED`` (0.0665 m/s) for 561 frames, the robot holding ``home_qpos`` (keypoints by
@@ -426,7 +428,8 @@ class ConveyorEnv(DexEnv):
                 terminated, truncated = True, False
                 self._done = self._failed = True
                 info["terminated_reason"] = reason
-                info["episode_metrics"] = self.episode_metrics()
+                info["episode_metrics"] = metrics = self.episode_metrics()
+                info["is_success"] = bool(metrics.get(self.family.success_key) == 1.0)
         return obs, reward, terminated, truncated, info
 
     # -------------------------------------------------------------- episode record
@@ -439,9 +442,9 @@ class ConveyorEnv(DexEnv):
         super()._record(k)
         self._rec_flags[k] = self._flags
 
-    def episode_record(self) -> ConveyorRecord:
-        base = super().episode_record()
-        flags = self._rec_flags[: self._k + 1]
+    def episode_record(self, full_horizon: bool = True) -> ConveyorRecord:
+        base = super().episode_record(full_horizon)
+        flags = self._rec_flags[: base.n_valid]
         return ConveyorRecord(
             **{f.name: getattr(base, f.name) for f in fields(base)},
             arm_object_contact=(flags & _F_ARM_OBJECT) != 0,

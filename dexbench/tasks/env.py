@@ -4,7 +4,13 @@ One control step (40 Hz) = ``n_substeps`` (10) physics steps of 0.0025 s. Episod
 k steps) is compared with reference frame min(k, T − 1); frames k ≤ ``pregrasp_step`` are the
 pre-grasp phase. The episode terminates (failure) when, after the pre-grasp phase, the object is
 more than 0.25 m from its reference, or when the physics becomes non-finite
-(``info["physics_error"]``); it is truncated at the family's horizon.
+(``info["physics_error"]``); it is truncated at the family's horizon. The episode record keeps the
+valid frames only — after a physics error the restored start state is not a frame — and the
+metrics score an early end over the whole horizon (`dexbench.metrics.horizon`).
+
+``info["is_success"]`` (every step, the Gymnasium / SB3 convention): the family's headline success
+of the episode so far (`Family.success_so_far`); on the last step it is
+``episode_metrics[family.success_key]``.
 
 Actions are in [−1, 1]^nu. ``action_mode="absolute"``: joint targets = the actuator control
 ranges mapped linearly. ``action_mode="residual"``: targets = the reference's joint targets for
@@ -25,7 +31,7 @@ from dexbench.assets.actuation import ActuatorMap
 from dexbench.assets.hands import LINK_GROUPS, HandSpec
 from dexbench.assets.hands.spec import MANO_TIPS
 from dexbench.assets.scene import scene_index, scene_spec
-from dexbench.contacts import Contacts, hand_object_contacts
+from dexbench.contacts import Contacts, hand_object_contacts, hand_object_penetration
 from dexbench.errors import ActionError, ReferenceFormatError
 from dexbench.references.ref_contacts import CONTACT_THRESHOLD, surface_queries
 from dexbench.references.reference import Reference
@@ -34,6 +40,7 @@ from dexbench.tasks.family import EpisodeRecord, Family
 
 N_SUBSTEPS = 10
 FAILURE_DISTANCE = 0.25  # m, object–reference distance that ends an episode after pre-grasp
+# (= dexbench.metrics.horizon.POSITION_CAP, the error of a frame after an early end)
 RESIDUAL_SCALE = 0.1  # *choice*: residual actions span ±10 % of each control range
 SETTLE_STEPS = 40  # physics steps (0.1 s) that let the object settle at reset, hand held
 AUGMENT_YAW = math.pi / 12  # rad, ±15° (ViViDex augmentation), off by default
@@ -459,7 +466,10 @@ class DexEnv(gym.Env):
         ctx = self._context(k)
         self._last_ctx = ctx
         reward, terms = self.reward_fn(ctx)
-        self._record(k)
+        if physics_error is None:  # the restored start state is not a frame of the episode
+            self._record(k)
+        else:
+            self._physics_error = True
         n = min(self.family.tracked_objects, len(self.task.objects))
         if n == 1:
             dx = ctx.object_pos - ctx.ref_object_pos
@@ -477,7 +487,8 @@ class DexEnv(gym.Env):
         if terminated or truncated:
             self._done = True
             self._failed = terminated
-            extra["episode_metrics"] = self.episode_metrics()
+            extra["episode_metrics"] = metrics = self.episode_metrics()
+            extra["is_success"] = bool(metrics.get(self.family.success_key) == 1.0)
             extra["terminated_reason"] = (
                 "physics_error" if physics_error else "off_track" if off_track else "horizon"
             )
@@ -498,6 +509,8 @@ class DexEnv(gym.Env):
         }
         if self.family.step_info is not None:
             info.update(self.family.step_info(self))
+        if "is_success" not in extra:
+            info["is_success"] = self.family.success_so_far(self.episode_record(full_horizon=False))
         info.update(extra)
         return info
 
@@ -508,25 +521,50 @@ class DexEnv(gym.Env):
         self._rec_oquat = np.zeros((n, K, 4))
         self._rec_kp = np.zeros((n, M, 3))
         self._rec_fc = np.zeros((n, _N_GROUPS), dtype=bool)
+        self._rec_pen = np.zeros(n) if self.family.records_penetration else None
+        self._n_rec = 0  # valid frames recorded
+        self._physics_error = False
+        if not hasattr(self, "_rec_static"):
+            meta = self.reference.meta
+            objs = self.task.objects
+            self._rec_static = dict(
+                object_points=tuple(o.surface_points for o in objs),
+                object_meshes=tuple(str(o.visual_mesh) for o in objs),
+                object_symmetric=tuple(bool(getattr(o.info, "symmetric", False)) for o in objs),
+                hand_reference_frozen=(meta.get("hand_reference") == "pregrasp_only"
+                                       or meta.get("source") in ("tcdm", "tcdm_grab")),
+                n_hands=max(1, len(self.hand.parts)),
+            )
 
     def _record(self, k: int) -> None:
         self._rec_opos[k] = self._opos
         self._rec_oquat[k] = self._oquat
         self._rec_kp[k] = self._kp
         self._rec_fc[k] = self._fc
+        if self._rec_pen is not None:
+            self._rec_pen[k] = hand_object_penetration(self.data, self.index.geom_link,
+                                                       self.index.geom_object)
+        self._n_rec = k + 1
 
-    def episode_record(self) -> EpisodeRecord:
-        """The record of the current episode up to the last step."""
-        n = self._k + 1
+    def episode_record(self, full_horizon: bool = True) -> EpisodeRecord:
+        """The record of the current episode: its valid frames up to the last step.
+
+        ``full_horizon`` (the default): the record carries the horizon (``n_frames``), so metrics
+        score frames the episode did not reach as failures (`dexbench.metrics.horizon`) — an
+        episode that ended early, or one cut short by the evaluator. False: the episode so far
+        (what ``info["is_success"]`` evaluates)."""
+        n = self._n_rec
         return EpisodeRecord(
             object_pos=self._rec_opos[:n], object_quat=self._rec_oquat[:n],
             ref_object_pos=self._ep_ref_pos[:n], ref_object_quat=self._ep_ref_quat[:n],
             keypoints=self._rec_kp[:n], ref_keypoints=self._ep_ref_kp[:n],
             finger_contact=self._rec_fc[:n], pregrasp=self._pregrasp[:n], goal=self._ep_goal,
-            start_object_pos=self._start_opos, failed=self._failed,
-            object_points=tuple(o.surface_points for o in self.task.objects), dt=self.control_dt,
-            n_hands=max(1, len(self.hand.parts)),
-            object_meshes=tuple(str(o.visual_mesh) for o in self.task.objects),
+            start_object_pos=self._start_opos, failed=self._failed, dt=self.control_dt,
+            n_frames=self.horizon + 1 if full_horizon else None,
+            horizon_pregrasp=self._pregrasp, physics_error=self._physics_error,
+            goal_quat=self._ep_ref_quat[-1],
+            hand_penetration=None if self._rec_pen is None else self._rec_pen[:n],
+            **self._rec_static,
         )
 
     def episode_metrics(self) -> dict[str, float]:

@@ -5,7 +5,9 @@ object's start. The reference keeps the demonstration up to its lift, then carri
 the bowl and lowers it in, then holds. Success (SPEC §4): at the end the object's centre is inside
 the container volume — an upright cylinder fitted to the bowl mesh (radius 0.9 × half-width, floor
 to rim + ``RIM_MARGIN``, *choice*: a tall object standing in the bowl counts) — and the object is
-resting (< 5 cm/s). Horizon: at least 80 manipulation steps. ``info["inside"]`` every step.
+resting (< 5 cm/s). Horizon: at least 80 manipulation steps. ``info["inside"]`` every step;
+``info["is_success"]``: the success test on the latest frame (inside, resting by the last two
+frames' finite difference, no failure so far).
 """
 
 from __future__ import annotations

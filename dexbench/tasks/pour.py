@@ -4,7 +4,9 @@ The reference keeps the demonstration up to its lift, then carries the object (t
 ``POUR_HEIGHT`` above a target ``TARGET_OFFSET`` beside its start and tilts it by ``POUR_TILT``
 about the world y axis, then holds. Success (SPEC §4, *choice*): at the end the container is within
 3 cm of the target and its tilt (body z vs world z) is within 15° of the reference's. Horizon: at
-least 100 manipulation steps. ``info["tilt_deg"]`` gives the tilt every step. Default: ``position``.
+least 100 manipulation steps. ``info["tilt_deg"]`` gives the tilt every step; ``info["is_success"]``
+the success test on the current frame (the final reference tilt, no failure so far). Default:
+``position``.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ def pour_reference(base, objects, hand):
 
 def pour_episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
     return pour_metrics(rec.object_pos[:, 0], rec.object_quat[:, 0], rec.goal[0],
-                        float(tilt_deg(rec.ref_object_quat[-1, 0])), failed=rec.failed)
+                        float(tilt_deg(rec.final_goal_quat()[0])), failed=rec.failed)
 
 
 POUR = Family(

@@ -3,7 +3,21 @@
 Published dimensions and masses are from the YCB object set paper (Calli et al. 2015, "The YCB
 object and model set"). ``bounds_m`` are the axis-aligned bounds of the real YCB ``textured.obj``
 meshes in their own object frame (metres), measured once; procedural meshes use the same frame.
+
+``symmetric`` (ADD-S in the Track metrics, `dexbench.metrics.track`) marks the solids of revolution,
+whose spin about their axis no shape measure can see. Decided per object from its shape and
+checked on the YCB scans (3000 surface samples, rotations of 30°, 60°, 90° and 180° about each
+object axis: a symmetric object's closest-point distance ADD-S stays at the sampling floor, 0.8–2.3
+mm, at every angle while its ADD grows to 4–12 cm): ``002_master_chef_can``,
+``005_tomato_soup_can``, ``007_tuna_fish_can`` and ``024_bowl`` (about their z axis) and
+``040_large_marker`` (about its long y axis). Not symmetric: ``010_potted_meat_can`` (a rounded
+box: 5–11 mm at 30–90°), ``025_mug`` and ``019_pitcher_base`` (handles), ``006_mustard_bottle``
+(5–10 mm about z). Objects symmetric only under discrete flips (the boxes, the clamps, the wood
+block and foam brick at 180°, which PoseCNN also scores with ADD-S) keep ADD (*choice*: a box
+turned over is a motion the reference did not make, even if its shape hides it; only a continuous
+symmetry makes part of the pose unobservable at every angle).
 """
+
 
 from __future__ import annotations
 
@@ -21,7 +35,8 @@ class ObjectInfo:
     ``extents_m``: published outer dimensions (m, in the order the YCB paper lists them, not tied to
     object axes). ``mass_kg``: published mass (kg). ``bounds_m``: ((xmin, ymin, zmin),
     (xmax, ymax, zmax)) of the real mesh in the object frame (m). ``id``: ``ycb/<ycb_name>``.
-    ``dexycb_index``: DexYCB's 1-based object index.
+    ``dexycb_index``: DexYCB's 1-based object index. ``symmetric``: a solid of revolution, scored
+    with ADD-S (module docstring).
     """
 
     ycb_name: str
@@ -31,6 +46,7 @@ class ObjectInfo:
     mass_kg: float
     bounds_m: Bounds
     dexycb_index: int
+    symmetric: bool = False
 
     @property
     def size_m(self) -> tuple[float, float, float]:
@@ -39,8 +55,9 @@ class ObjectInfo:
         return (hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])
 
 
-def _o(ycb: str, short: str, idx: int, ext: tuple[float, ...], mass: float, b: Bounds) -> ObjectInfo:
-    return ObjectInfo(ycb, short, f"ycb/{ycb}", ext, mass, b, idx)
+def _o(ycb: str, short: str, idx: int, ext: tuple[float, ...], mass: float, b: Bounds,
+       symmetric: bool = False) -> ObjectInfo:
+    return ObjectInfo(ycb, short, f"ycb/{ycb}", ext, mass, b, idx, symmetric)
 
 
 OBJECTS: tuple[ObjectInfo, ...] = (
@@ -51,6 +68,7 @@ OBJECTS: tuple[ObjectInfo, ...] = (
         (0.102, 0.139),
         0.414,
         ((-0.051, -0.051, -0.071), (0.051, 0.051, 0.070)),
+        symmetric=True,
     ),
     _o(
         "003_cracker_box",
@@ -75,6 +93,7 @@ OBJECTS: tuple[ObjectInfo, ...] = (
         (0.066, 0.101),
         0.349,
         ((-0.034, -0.034, -0.052), (0.034, 0.034, 0.049)),
+        symmetric=True,
     ),
     _o(
         "006_mustard_bottle",
@@ -91,6 +110,7 @@ OBJECTS: tuple[ObjectInfo, ...] = (
         (0.085, 0.033),
         0.171,
         ((-0.043, -0.043, -0.017), (0.043, 0.043, 0.017)),
+        symmetric=True,
     ),
     _o(
         "008_pudding_box",
@@ -147,6 +167,7 @@ OBJECTS: tuple[ObjectInfo, ...] = (
         (0.159, 0.053),
         0.147,
         ((-0.081, -0.080, -0.025), (0.081, 0.081, 0.030)),
+        symmetric=True,
     ),
     _o(
         "025_mug",
@@ -187,6 +208,7 @@ OBJECTS: tuple[ObjectInfo, ...] = (
         (0.018, 0.121),
         0.0158,
         ((-0.010, -0.057, -0.009), (0.011, 0.064, 0.010)),
+        symmetric=True,
     ),
     _o(
         "051_large_clamp",

@@ -326,6 +326,17 @@ def _stamps(files: list[Path]) -> list[tuple[str, int, int]]:
     return out
 
 
+#: GRAB objects that are solids of revolution (scored with ADD-S, as the catalogue's
+#: ``symmetric``): checked on the shipped meshes (3000 surface samples; rotations of 30–135° about
+#: the symmetry axis keep the closest-point distance at the sampling floor, within 0.3 mm) —
+#: ``apple`` (0.8 mm above it), the boxes, the mugs (handles) and the toothbrush are not.
+GRAB_SYMMETRIC = frozenset({
+    "bowl", "cup", "cylinderlarge", "cylindermedium", "cylindersmall", "flashlight", "flute",
+    "lightbulb", "spherelarge", "spheremedium", "spheresmall", "toruslarge", "torusmedium",
+    "torussmall", "waterbottle", "wineglass",
+})
+
+
 def grab_info(name: str, bounds: Any, mass: float) -> ObjectInfo:
     """The catalogue record of GRAB object ``name`` (bounds in m, object frame; mass in kg)."""
     lo, hi = (tuple(float(x) for x in b) for b in bounds)
@@ -338,6 +349,7 @@ def grab_info(name: str, bounds: Any, mass: float) -> ObjectInfo:
         mass_kg=float(mass),
         bounds_m=(lo, hi),  # type: ignore[arg-type]
         dexycb_index=0,
+        symmetric=name in GRAB_SYMMETRIC,
     )
 
 
