@@ -305,33 +305,38 @@ def _fmt(value: Any, digits: int = 2) -> str:
 
 
 def _progress(rec: dict[str, Any]) -> None:
-    from dexbench.evaluation.summary import is_failed
+    from dexbench.evaluation.summary import episode_text, is_failed
 
-    m = rec["metrics"]
-    line = (f"{rec['task_id']}  seed={rec['seed']}  SR10={_fmt(m.get('SR10'), 0)}  "
-            f"final_dist={_fmt(m.get('final_distance_cm'), 1)} cm  steps={rec['steps']}  "
-            f"({rec['terminated_reason']})")
+    line = (f"{rec['task_id']}  seed={rec['seed']}  {episode_text(rec['task_id'], rec['metrics'])}"
+            f"  steps={rec['steps']}  ({rec['terminated_reason']})")
     if is_failed(rec):
         line += f"  FAILED: {rec['error'] or rec['terminated_reason']}"
     print(line, flush=True)
 
 
 def _summary_table(summary: dict[str, Any]) -> str:
-    from dexbench.evaluation import SUMMARY_KEYS as cols
+    """Plain-text tables of a summary: one per family with its own columns, then overall
+    (`dexbench.evaluation.summary.table_sections`)."""
+    from dexbench.evaluation.summary import table_sections
 
-    rows = [(tid.split("/", 1)[-1], block) for tid, block in summary["tasks"].items()]
-    rows.append(("overall", summary["overall"]))
-    name_w = max(len(r[0]) for r in rows)
-    width = {c: max(len(c), 6) for c in cols}
-    head = f"{'task':<{name_w}}  " + "  ".join(f"{c:>{width[c]}}" for c in cols) \
-        + "  episodes  failed"
-    lines = [head, "-" * len(head)]
-    for name, block in rows:
-        if name == "overall" and len(rows) > 1:
-            lines.append("-" * len(head))
-        cells = "  ".join(f"{_fmt(block[c]):>{width[c]}}" for c in cols)
-        lines.append(f"{name:<{name_w}}  {cells}  {block['n_episodes']:>8}  {block['n_failed']:>6}")
-    return "\n".join(lines)
+    sections = table_sections(summary)
+    names = [name for _, _, rows in sections for name, _ in rows]
+    name_w = max(len(n) for n in names)
+    out = []
+    for fam, cols, rows in sections:
+        width = {c: max(len(c), 6) for c in cols}
+        label = (fam or "all") if len(sections) > 1 else "task"
+        head = f"{label:<{name_w}}  " + "  ".join(f"{c:>{width[c]}}" for c in cols) \
+            + "  episodes  failed"
+        lines = [head, "-" * len(head)]
+        for name, block in rows:
+            if name == "overall" and len(rows) > 1:
+                lines.append("-" * len(head))
+            cells = "  ".join(f"{_fmt(block.get(c)):>{width[c]}}" for c in cols)
+            lines.append(f"{name:<{name_w}}  {cells}  {block['n_episodes']:>8}  "
+                         f"{block['n_failed']:>6}")
+        out.append("\n".join(lines))
+    return "\n\n".join(out)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from dexbench.errors import DexBenchError
-from dexbench.evaluation import SUMMARY_KEYS, evaluate, to_jsonable, write_json
+from dexbench.evaluation import evaluate, to_jsonable, write_json
+from dexbench.evaluation.summary import FAMILY_COLUMNS
 from dexbench.policies import (
     FunctionPolicy,
     PolicySpecError,
@@ -167,11 +168,12 @@ def test_evaluate_replay_finite(task_ids):
     for ep in eps:
         assert ep["error"] is None and ep["steps"] > 0 and math.isfinite(ep["return"])
         assert ep["terminated_reason"] in ("horizon", "off_track")
-        for key in SUMMARY_KEYS:
+        # Every family reports its own columns (SUMMARY_KEYS spans all seven families).
+        for key in FAMILY_COLUMNS["Relocate"]:
             assert math.isfinite(ep["metrics"][key]), key
     overall = result["summary"]["overall"]
     assert overall["n_episodes"] == 2 and overall["n_failed"] == 0
-    assert all(math.isfinite(overall[k]) for k in SUMMARY_KEYS)
+    assert all(math.isfinite(overall[k]) for k in ("success", *FAMILY_COLUMNS["Relocate"]))
     assert list(result["summary"]["tasks"]) == task_ids[:1]
 
 
@@ -236,7 +238,8 @@ def test_cli_evaluate_json(task_ids, tmp_path):
     assert set(data) >= {"episodes", "summary"}
     assert [e["seed"] for e in data["episodes"]] == [3, 4]
     assert data["summary"]["overall"]["n_episodes"] == 2
-    assert set(SUMMARY_KEYS) <= set(data["summary"]["tasks"][task_ids[0]])
+    # A block holds success and the columns of the run's families (here Relocate's).
+    assert {"success", *FAMILY_COLUMNS["Relocate"]} <= set(data["summary"]["tasks"][task_ids[0]])
 
 
 @pytest.mark.parametrize(

@@ -4,7 +4,6 @@ bootstrap summaries (`summarise`, `markdown_table`, `is_failed`) and the provena
 (`dexbench.evaluation.provenance`)."""
 
 from dexbench.evaluation.runner import (
-    SUMMARY_KEYS,
     ConsoleProgress,
     evaluate,
     normalise_task_ids,
@@ -16,7 +15,7 @@ from dexbench.evaluation.runner import (
     write_json,
 )
 from dexbench.evaluation.store import ResultsStore, policy_hash
-from dexbench.evaluation.summary import bootstrap_ci, is_failed, markdown_table
+from dexbench.evaluation.summary import SUMMARY_KEYS, bootstrap_ci, is_failed, markdown_table
 
 __all__ = [
     "SUMMARY_KEYS", "ConsoleProgress", "ResultsStore", "bootstrap_ci", "evaluate", "is_failed",

@@ -34,7 +34,13 @@ import numpy as np
 
 from dexbench.errors import ActionError, UnknownTaskError
 from dexbench.evaluation.provenance import env_info, tasks_info
-from dexbench.evaluation.summary import SUCCESS_KEYS, SUMMARY_KEYS, is_failed, summarise
+from dexbench.evaluation.summary import (
+    columns_for,
+    episode_text,
+    is_failed,
+    success_keys,
+    summarise,
+)
 
 CONTROL_HZ = 40
 
@@ -74,11 +80,14 @@ def task_info(env: Any, seed: int | None = None) -> dict[str, Any]:
 
 
 def _partial_metrics(env: Any) -> dict[str, float]:
+    """Metrics of an episode the evaluator stopped (a policy or action error): the env's, scored
+    over the whole horizon (the frames not reached count as failures, `dexbench.metrics.horizon`),
+    with the family's success metrics 0."""
     try:
         metrics = dict(env.episode_metrics())
     except Exception:  # the record may be unusable; report what we can
-        metrics = {key: float("nan") for key in SUMMARY_KEYS}
-    for key in (*SUCCESS_KEYS, env.family.success_key):
+        metrics = {key: float("nan") for key in columns_for([env.task_id])}
+    for key in (*success_keys(env.family.name), env.family.success_key):
         metrics[key] = 0.0
     return metrics
 
@@ -228,9 +237,12 @@ def run_episode(env: Any, policy: Any, seed: int,
 # ---------------------------------------------------------------- failure records
 def failed_record(tid: str, seed: int, reason: str, error: str) -> dict[str, Any]:
     """The record of an episode that has no env-side record (its env could not be built, its
-    worker died or hung): no steps, the summary metrics NaN, success 0, no task fingerprint."""
-    metrics = {key: math.nan for key in SUMMARY_KEYS}
-    metrics.update({key: 0.0 for key in (*SUCCESS_KEYS, "success")})
+    worker died or hung): no steps, its family's summary metrics NaN, its family's success metrics
+    and ``success`` 0 (every summary metric for an id of no known family), no task fingerprint."""
+    from dexbench.evaluation.summary import family_of
+
+    metrics = {key: math.nan for key in columns_for([tid])}
+    metrics.update({key: 0.0 for key in (*success_keys(family_of(tid)), "success")})
     return {"task_id": tid, "seed": int(seed), "steps": 0, "return": math.nan,
             "wall_time_s": math.nan, "terminated_reason": reason, "metrics": metrics,
             "error": error, "fingerprint": None, "object_mesh": None}
@@ -271,7 +283,8 @@ class ConsoleProgress:
     On a terminal: one line redrawn in place — episodes done/total, ETA, the running success rate
     (mean of the finished episodes' ``metrics["success"]``, the family's success metric, NaN
     ignored) and the latest episode; failed episodes are also printed as lines of their own.
-    Elsewhere (a pipe, a log file): ``line(record)`` for every finished episode. `evaluate` calls
+    Elsewhere (a pipe, a log file): ``line(record)`` for every finished episode (by default the
+    task, seed, success, the family's own columns (`episode_text`), steps and end reason). `evaluate` calls
     ``begin(total, stored_records)`` before the first episode and ``end()`` after the last.
     """
 
@@ -286,9 +299,11 @@ class ConsoleProgress:
         self._drawn = False
 
     def _plain_line(self, rec: dict[str, Any]) -> None:
+        family = episode_text(rec["task_id"], rec["metrics"], skip=1)  # success is its first
         text = (f"{rec['task_id']}  seed={rec['seed']}  "
-                f"success={_fmt_num(rec['metrics'].get('success'), 0)}  steps={rec['steps']}  "
-                f"({rec['terminated_reason']})")
+                f"success={_fmt_num(rec['metrics'].get('success'), 0)}  "
+                + (f"{family}  " if family else "")
+                + f"steps={rec['steps']}  ({rec['terminated_reason']})")
         if is_failed(rec):
             text += f"  FAILED: {rec['error'] or rec['terminated_reason']}"
         print(text, file=self.stream, flush=True)

@@ -110,13 +110,13 @@ def net_wrench(points: np.ndarray, forces: np.ndarray, center: np.ndarray) -> np
 
 
 def penetration_metrics(depth: np.ndarray | None) -> dict[str, float]:
-    """``penetration_final_m`` (last frame) and ``penetration_max_m`` (over the frames) of
-    per-frame hand–object penetration depths (m, ≥ 0: −min contact ``dist``, 0 without
-    penetration); NaN when not recorded."""
+    """``penetration_final_mm`` (last frame) and ``penetration_max_mm`` (over the frames) of
+    per-frame hand–object penetration depths ``depth`` (m, ≥ 0: −min contact ``dist``, 0 without
+    penetration), reported in mm; NaN when not recorded."""
     if depth is None or len(depth) == 0:
-        return {"penetration_final_m": float("nan"), "penetration_max_m": float("nan")}
-    d = np.asarray(depth, dtype=float)
-    return {"penetration_final_m": float(d[-1]), "penetration_max_m": float(d.max())}
+        return {"penetration_final_mm": float("nan"), "penetration_max_mm": float("nan")}
+    d = 1000.0 * np.asarray(depth, dtype=float)
+    return {"penetration_final_mm": float(d[-1]), "penetration_max_mm": float(d.max())}
 
 
 def wrench_residual(

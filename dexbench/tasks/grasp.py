@@ -11,9 +11,9 @@ and the bounding radius, capped at 1.0 = no support (an untouched object scores 
 ``wrench_residual_raw`` uncapped; contact torques include torsional friction); ``Q1`` — the
 Ferrari–Canny ε of the hand's contact points and normals (`dexbench.grasp.ferrari_canny`: hard
 fingers, the contacts' own sliding μ, 8 cone edges, torques over the bounding radius; 0 without
-force closure or contact); ``penetration_final_m`` / ``penetration_max_m`` — the
-deepest hand–object penetration (m, from MuJoCo contact ``dist`` < 0) at the last valid frame and
-over the episode. After a physics error the live state is the restored start, not the episode's:
+force closure or contact); ``penetration_final_mm`` / ``penetration_max_mm`` — the deepest
+hand–object penetration (from MuJoCo contact ``dist`` < 0, in mm) at the last valid frame and over
+the episode. After a physics error the live state is the restored start, not the episode's:
 the residual is 1.0 and Q1 0 (the worst values). Default reward: ``position``.
 """
 
