@@ -300,3 +300,211 @@ def test_place_inside_success_and_near_misses():
     m = place_inside_metrics(obj, cpos, cquat, CUP)  # no dt, no velocity: speed unknown, not resting
     assert math.isnan(m["final_speed"]) and m["place_success"] == 0.0
     assert place_inside_metrics(obj, cpos, cquat, CUP, dt=DT, failed=True)["place_success"] == 0.0
+
+
+# ----------------------------------------------------------------------------- Track, full horizon
+
+
+def _track_still(n_valid: int | None, still_from: int | None = None):
+    """One object, 81 frames (horizon 80). Translation error 0 before frame 3, then 0.5, 2, 4 cm at
+    frames 3, 4, 5 and 4 cm after; rotation error 0 before frame 3, 10° after; 5 fingertips 3 cm
+    off throughout. ``n_valid``: the episode ended after that many frames. ``still_from``: from that
+    frame the object stands still while the reference moves on (1 mm and 1° further a frame)."""
+    n = 81
+    ref_pos = np.zeros((n, 1, 3))
+    ref_pos[:, 0, 2] = np.linspace(0.0, 0.08, n)
+    ref_quat = np.tile(IDENT, (n, 1, 1))
+    err = np.zeros(n)
+    err[3:6] = [0.005, 0.02, 0.04]
+    err[6:] = 0.04
+    pos = ref_pos + err[:, None, None] * np.array([1.0, 0.0, 0.0])
+    quat = np.stack([[_axis_quat("z", 10.0 if t >= 3 else 0.0)] for t in range(n)])
+    if still_from is not None:
+        j = np.arange(n - still_from)
+        pos[still_from:] = pos[still_from]
+        quat[still_from:] = quat[still_from]
+        ref_pos[still_from:] = ref_pos[still_from] - (j * 0.001)[:, None, None] * np.array([1, 0, 0])
+        ref_quat[still_from:, 0] = [_axis_quat("z", -float(d)) for d in j]
+    ref_tips = np.zeros((n, 5, 3))
+    tips = ref_tips + np.array([0.0, 0.03, 0.0])
+    k = n if n_valid is None else n_valid
+    return pos[:k], quat[:k], ref_pos[:k], ref_quat[:k], None, None, tips[:k], ref_tips[:k]
+
+
+def test_track_full_horizon_hand_computed():
+    """Terminated at step 5 of 80: 75 frames at the caps (180°, 25 cm), misses for ADD."""
+    pts = np.zeros((1, 3))  # one sample at the origin: ADD_t is the translation error
+    early = track_metrics(*_track_still(6), failed=True, object_points=[pts], n_frames=81)
+    assert early["E_t_cm"] == pytest.approx((0.5 + 2 + 4 + 75 * 25) / 81)
+    assert early["E_r_deg"] == pytest.approx((3 * 10 + 75 * 180) / 81)
+    assert early["E_ft_cm"] == pytest.approx((6 * 3 + 75 * 25) / 81)
+    assert early["ADD_cm"] == pytest.approx(early["E_t_cm"])
+    # ADD < thr (1 … 9 cm) for the 3 zero frames and the 0.5 cm one at every threshold, the 2 cm
+    # frame from 3 cm, the 4 cm frame from 5 cm; the 75 padded frames never.
+    acc = np.array([4, 4, 5, 5, 6, 6, 6, 6, 6]) / 81
+    assert early["ADD_AUC"] == pytest.approx(float(np.trapezoid(acc, dx=1 / 8)))
+    assert early["track_success"] == 0.0
+    # The same episode continued with the object standing still scores better on every error.
+    cont = track_metrics(*_track_still(None, still_from=5), object_points=[pts], n_frames=81)
+    assert cont["E_t_cm"] == pytest.approx((0.5 + 2 + 304 + 285) / 81)
+    for key in ("E_t_cm", "E_r_deg", "E_ft_cm", "ADD_cm"):
+        assert early[key] >= cont[key], key
+    assert early["ADD_AUC"] <= cont["ADD_AUC"]
+    # n_frames equal to the frames given (a full episode) changes nothing.
+    full = track_metrics(*_track_still(None), object_points=[pts])
+    same = track_metrics(*_track_still(None), object_points=[pts], n_frames=81)
+    assert full == pytest.approx(same, nan_ok=True)
+    assert full["E_t_cm"] == pytest.approx((0.5 + 2 + 76 * 4) / 81)
+
+
+def test_track_gate_on_object_errors_only():
+    """A frozen-hand reference (TCDM/GRAB) gates on E_r and E_t only; E_ft still reported."""
+    case = _track_case(tip=0.20)  # fingertips 20 cm off the (frozen) hand reference
+    assert track_metrics(*case)["track_success"] == 0.0
+    m = track_metrics(*case, gate_fingertips=False)
+    assert m["track_success"] == 1.0 and m["E_ft_cm"] == pytest.approx(20.0)
+    assert m["track_gate_fingertips"] == 0.0 and track_metrics(*case)["track_gate_fingertips"] == 1.0
+    assert track_metrics(*_track_case(rot_deg=31.0), gate_fingertips=False)["track_success"] == 0.0
+    assert track_metrics(*_track_case(t_frame1=0.042), gate_fingertips=False)["track_success"] == 0.0
+
+
+# ------------------------------------------------------------------------------------------- ADD-S
+
+
+def _cylinder_rings(r: float = 0.05, n: int = 12) -> np.ndarray:
+    """Samples of a cylinder surface: three rings of ``n`` points at z = −5, 0, 5 cm."""
+    a = 2 * np.pi * np.arange(n) / n
+    ring = np.stack([r * np.cos(a), r * np.sin(a), np.zeros(n)], axis=1)
+    return np.concatenate([ring + [0, 0, z] for z in (-0.05, 0.0, 0.05)])
+
+
+def test_add_s_of_a_spun_cylinder_is_zero_while_add_is_not():
+    from dexbench.metrics.track import add_s_per_frame
+
+    pts = _cylinder_rings()
+    n = 4
+    zero = np.zeros((n, 3))
+    ref_q = np.tile(IDENT, (n, 1))
+    spun = np.tile(_axis_quat("z", 30.0), (n, 1))  # one ring step: the samples map onto themselves
+    assert add_s_per_frame(pts, zero, spun, zero, ref_q) == pytest.approx([0.0] * n, abs=1e-12)
+    chord = 2 * 0.05 * math.sin(math.radians(15.0))  # every sample moves by this chord
+    assert add_per_frame(pts, zero, spun, zero, ref_q) == pytest.approx([chord] * n)
+    # ADD-S of a 5 cm shift along the axis: the bottom and middle rings land on the middle and top
+    # ones (0), the top ring is 5 cm above the nearest ring → 5/3 cm; ADD is 5 cm.
+    up = zero + [0.0, 0.0, 0.05]
+    assert add_s_per_frame(pts, up, ref_q, zero, ref_q) == pytest.approx([0.05 / 3] * n)
+    assert add_per_frame(pts, up, ref_q, zero, ref_q) == pytest.approx([0.05] * n)
+    # ADD-S never exceeds ADD (the matched sample is a candidate for the closest one).
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(n, 4))
+    t = rng.normal(size=(n, 3)) * 0.03
+    assert (add_s_per_frame(pts, t, q, zero, ref_q) <= add_per_frame(pts, t, q, zero, ref_q) + 1e-12).all()
+
+
+def test_track_metrics_use_add_s_for_symmetric_objects():
+    pts = _cylinder_rings()
+    n = 3
+    ref_pos = np.zeros((n, 1, 3))
+    ref_quat = np.tile(IDENT, (n, 1, 1))
+    quat = np.tile(_axis_quat("z", 30.0), (n, 1, 1))
+    tips = np.zeros((n, 5, 3))
+    args = (ref_pos, quat, ref_pos, ref_quat, None, None, tips, tips)
+    sym = track_metrics(*args, object_points=[pts], symmetric=[True])
+    assert sym["ADD_AUC"] == pytest.approx(1.0) and sym["ADD_S"] == 1.0
+    assert sym["ADD_cm"] == pytest.approx(0.0, abs=1e-9)
+    plain = track_metrics(*args, object_points=[pts], symmetric=[False])
+    # ADD = 2.588 cm every frame: accuracy 0 at 1-2 cm, 1 from 3 cm → (½ + 6)/8.
+    assert plain["ADD_AUC"] == pytest.approx(6.5 / 8) and plain["ADD_S"] == 0.0
+    assert plain["ADD_cm"] == pytest.approx(100 * 2 * 0.05 * math.sin(math.radians(15.0)))
+    assert track_metrics(*args, object_points=[pts]) == pytest.approx(plain, nan_ok=True)  # ADD
+    assert sym["E_r_deg"] == pytest.approx(30.0)  # E_r is a rotation error, symmetric or not
+    # Two objects, one symmetric: the mean of their AUCs; ADD_S says half used ADD-S.
+    two = (np.zeros((n, 2, 3)), np.concatenate([quat, quat], 1), np.zeros((n, 2, 3)),
+           np.concatenate([ref_quat, ref_quat], 1), None, None, tips, tips)
+    mixed = track_metrics(*two, object_points=[pts, pts], symmetric=[True, False])
+    assert mixed["ADD_AUC"] == pytest.approx((1.0 + 6.5 / 8) / 2) and mixed["ADD_S"] == 0.5
+    assert add_auc_multi([pts, pts], *two[:4], symmetric=[True, False]) == pytest.approx(
+        mixed["ADD_AUC"])
+
+
+def test_catalogue_symmetric_objects():
+    from dexbench.assets.objects.catalogue import OBJECTS
+    from dexbench.assets.objects.grab import GRAB_SYMMETRIC, grab_info
+
+    assert {o.short for o in OBJECTS if o.symmetric} == {
+        "master_chef_can", "tomato_soup_can", "tuna_fish_can", "bowl", "large_marker"}
+    box = ((-0.01, -0.01, -0.01), (0.01, 0.01, 0.01))
+    assert grab_info("wineglass", box, 0.1).symmetric and not grab_info("mug", box, 0.1).symmetric
+    assert "cylindersmall" in GRAB_SYMMETRIC and "apple" not in GRAB_SYMMETRIC
+
+
+def test_catalogue_symmetry_matches_the_scans(data_root):
+    """A declared-symmetric object's scan, spun by 30–135° about one of its axes, keeps its ADD-S
+    at the sampling floor (the mean nearest-neighbour spacing of the samples); the others do not
+    (measured ratios: symmetric ≤ 1.31, others ≥ 2.18)."""
+    import trimesh
+    from scipy.spatial import cKDTree
+    from scipy.spatial.transform import Rotation
+
+    from dexbench.assets.objects.catalogue import OBJECTS
+    from dexbench.metrics.track import add_s_per_frame
+
+    angles = (30, 60, 90, 135)
+    zero, ident = np.zeros((len(angles), 3)), np.tile(IDENT, (len(angles), 1))
+    for o in OBJECTS:
+        scan = data_root / "ycb" / o.ycb_name / "textured.obj"
+        if not scan.is_file():
+            continue
+        pts = trimesh.sample.sample_surface(trimesh.load(scan, force="mesh"), 1500, seed=0)[0]
+        p = pts - (pts.min(0) + pts.max(0)) / 2
+        floor = cKDTree(p).query(p, k=2)[0][:, 1].mean()
+        spin = min(
+            add_s_per_frame(p, zero, np.array([Rotation.from_rotvec(math.radians(a) * axis)
+                                               .as_quat(scalar_first=True) for a in angles]),
+                            zero, ident).max()
+            for axis in np.eye(3))
+        assert (spin / floor < 1.6) == o.symmetric, (o.short, spin / floor)
+
+
+# -------------------------------------------------------------------------- Grasp quality, hold
+
+
+def test_support_residual_of_an_untouched_object_is_the_worst():
+    from dexbench.metrics.grasp_hold import NO_SUPPORT, net_wrench, support_residual
+
+    m, r = 0.5, 0.04
+    mg = m * 9.81
+    untouched = support_residual(np.zeros(6), m, torque_scale=r)
+    assert untouched == NO_SUPPORT == 1.0
+    assert support_residual(np.array([0, 0, mg, 0, 0, 0]), m, torque_scale=r) == pytest.approx(0.0)
+    # Pushing it down with m·g: raw residual 2 (twice the weight unbalanced), capped at no support.
+    down = np.array([0, 0, -mg, 0, 0, 0])
+    assert wrench_residual(down, m, torque_scale=r) == pytest.approx(2.0)
+    assert support_residual(down, m, torque_scale=r) == 1.0
+    rng = np.random.default_rng(0)
+    assert all(support_residual(w, m, torque_scale=r) <= untouched for w in rng.normal(size=(50, 6)))
+    # net_wrench: 1 N and 2 N up at x = ±1 cm → 3 N up, torque (0, −0.01 + 0.02, 0) N·m.
+    w = net_wrench([[0.01, 0, 0], [-0.01, 0, 0]], [[0, 0, 1.0], [0, 0, 2.0]], np.zeros(3))
+    assert w == pytest.approx([0, 0, 3.0, 0, 0.01, 0])
+    assert net_wrench(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3)) == pytest.approx(np.zeros(6))
+
+
+def test_penetration_metrics():
+    from dexbench.metrics.grasp_hold import penetration_metrics
+
+    m = penetration_metrics(np.array([0.0, 0.002, 0.0005]))
+    assert m == {"penetration_final_mm": pytest.approx(0.5), "penetration_max_mm": pytest.approx(2.0)}
+    assert all(math.isnan(v) for v in penetration_metrics(None).values())
+
+
+def test_hold_success_agrees_with_the_metric_and_early_ends():
+    from dexbench.metrics.grasp_hold import hold_success
+
+    cases = [_lift(81), _lift(80), _lift(81, height=0.0499), _lift(200, final_height=0.0499), _lift(40)]
+    for pos in cases:
+        assert hold_success(pos, START, DT) == bool(grasp_hold_metrics(pos, START, DT)["grasp_success"])
+    assert hold_success(_lift(81), START, DT) and not hold_success(_lift(81), START, DT, failed=True)
+    # Ended before its horizon (a policy error, no failure flag): nothing held at the end.
+    m = grasp_hold_metrics(_lift(81), START, DT, n_frames=150)
+    assert m["hold_s"] == 0.0 and m["grasp_success"] == 0.0 and m["hold_drift_cm"] == 25.0
+    assert m["lift_cm"] == pytest.approx(10.0)

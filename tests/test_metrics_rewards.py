@@ -113,3 +113,95 @@ def test_tracking_reward_groups_each_hands_keypoints():
     assert terms["wrist"] == pytest.approx(0.1 + 0.1 * math.exp(-0.4))
     assert terms["fingers"] == pytest.approx(2 * (0.9 + 0.8 + 0.75 + 0.6))
     assert terms["object_pos"] == pytest.approx(5.0) and terms["object_rot"] == pytest.approx(1.0)
+
+
+# ------------------------------------------------------------------------- full horizon, Relocate
+
+
+def test_pad_to_horizon_hand_computed():
+    from dexbench.metrics.horizon import POSITION_CAP, ROTATION_CAP_DEG, pad_mask, pad_to_horizon
+
+    assert POSITION_CAP == 0.25 and ROTATION_CAP_DEG == 180.0
+    from dexbench.tasks.env import FAILURE_DISTANCE
+
+    assert POSITION_CAP == FAILURE_DISTANCE  # the cap is the off-track distance
+    # Below the cap the missing frames take the cap; above it, the last valid error.
+    assert pad_to_horizon([0.01, 0.02], 5, 0.25).tolist() == [0.01, 0.02, 0.25, 0.25, 0.25]
+    assert pad_to_horizon([0.01, 0.3], 3, 0.25).tolist() == [0.01, 0.3, 0.3]
+    # Per-object columns pad independently; no horizon / a full episode is unchanged.
+    assert pad_to_horizon([[0.1, 0.4]], 2, 0.25).tolist() == [[0.1, 0.4], [0.25, 0.4]]
+    assert pad_to_horizon([0.01, 0.02], None, 0.25).tolist() == [0.01, 0.02]
+    assert pad_to_horizon([0.01, 0.02], 2, 0.25).tolist() == [0.01, 0.02]
+    with pytest.raises(ValueError):
+        pad_to_horizon(np.zeros(0), 3, 0.25)
+    # Masks: from the whole-horizon mask when given, else the last value repeated.
+    assert pad_mask([True, False], 4, np.array([True, False, True, False])).tolist() == [
+        True, False, True, False]
+    assert pad_mask([True, False], 4).tolist() == [True, False, False, False]
+
+
+def _relocate_case(n_valid: int | None, still_from: int | None = None):
+    """81 frames (horizon 80); frames 0-2 pre-grasp, 3-80 manipulation (78 frames).
+
+    Object error 0 before frame 3, then 0.5, 2, 4 cm at frames 3, 4, 5; fingertips 3 cm off in
+    the manipulation frames, 0 before. ``n_valid``: keep only the first frames (ended early).
+    ``still_from``: from that frame on the object stands still while the reference moves away
+    along −x at 1 mm per frame (the object error grows 0.1 cm a frame from 4 cm)."""
+    n = 81
+    ref = np.zeros((n, 3))
+    ref[:, 2] = np.linspace(0.0, 0.08, n)  # the reference rises 1 mm a frame
+    err = np.zeros(n)
+    err[3:6] = [0.005, 0.02, 0.04]
+    err[6:] = 0.04
+    obj = ref + np.outer(err, [1.0, 0.0, 0.0])
+    if still_from is not None:
+        obj[still_from:] = obj[still_from]
+        ref[still_from:] = ref[still_from] - np.outer(np.arange(n - still_from) * 0.001, [1, 0, 0])
+        ref[still_from:, 2] = ref[still_from, 2]
+    tips_ref = np.zeros((n, 5, 3))
+    tips = tips_ref.copy()
+    tips[3:, :, 1] = 0.03
+    manip = np.arange(n) >= 3
+    k = n if n_valid is None else n_valid
+    return obj[:k], ref[:k], tips[:k], tips_ref[:k], manip
+
+
+def test_relocate_full_horizon_hand_computed():
+    """Terminated at step 5 of 80: the 75 frames not reached score the 25 cm cap."""
+    obj, ref, tips, tips_ref, manip = _relocate_case(n_valid=6)
+    goal = np.zeros(3)
+    m = relocate_metrics(obj, ref, tips, tips_ref, manip, goal, np.ones(6, bool), failed=True)
+    assert m["E_o_cm"] == pytest.approx((0.5 + 2 + 4 + 75 * 25) / 78)
+    assert m["E_h_cm"] == pytest.approx((3 * 3 + 75 * 25) / 78)
+    assert m["SR_o"] == pytest.approx(1 / 78)  # only the 0.5 cm frame; padded frames miss
+    assert m["SR_h"] == pytest.approx(3 / 78)  # the three 3 cm frames
+    assert m["SR10"] == 0.0 and m["SR10_contact"] == 0.0
+    # The same episode continued with the object standing still from frame 5: E_o = (0.5 + 2 +
+    # Σ_{j=0..75} (4 + 0.1 j)) / 78 = (2.5 + 304 + 285) / 78 cm; the early end is worse.
+    cont = relocate_metrics(*_relocate_case(None, still_from=5), goal, np.ones(6, bool))
+    assert cont["E_o_cm"] == pytest.approx((2.5 + 304 + 285) / 78)
+    assert m["E_o_cm"] >= cont["E_o_cm"] and m["E_h_cm"] >= cont["E_h_cm"]
+    assert m["SR_o"] <= cont["SR_o"] and m["SR_h"] <= cont["SR_h"]
+    # A full episode (81 valid frames) is not padded.
+    full = relocate_metrics(*_relocate_case(None), goal, np.ones(6, bool))
+    assert full["E_o_cm"] == pytest.approx((0.5 + 2 + 76 * 4) / 78)
+
+
+def test_relocate_early_end_beyond_the_cap_keeps_its_error():
+    """An error above the cap at the last valid frame (the object flung 40 cm) pads with itself."""
+    obj, ref, tips, tips_ref, manip = _relocate_case(n_valid=6)
+    obj[5, 0] = ref[5, 0] + 0.40
+    m = relocate_metrics(obj, ref, tips, tips_ref, manip, np.zeros(3), np.ones(6, bool), True)
+    assert m["E_o_cm"] == pytest.approx((0.5 + 2 + 40 + 75 * 40) / 78)
+
+
+def test_relocate_success_now():
+    from dexbench.metrics.relocate import relocate_success_now
+
+    goal = np.array([0.0, 0.0, 0.2])
+    grasp = np.array([0, 1, 1, 0, 0, 0], bool)
+    assert relocate_success_now(goal + [0.099, 0, 0], goal, grasp)
+    assert not relocate_success_now(goal + [0.101, 0, 0], goal, grasp)  # 10.1 cm
+    assert not relocate_success_now(goal, goal, np.array([1, 0, 1, 1, 0, 0], bool))  # no thumb
+    assert not relocate_success_now(goal, goal, np.array([1, 1, 0, 0, 0, 0], bool))  # thumb only
+    assert not relocate_success_now(goal, goal, grasp, failed=True)
