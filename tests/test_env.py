@@ -218,3 +218,30 @@ def test_registration_is_import_light():
     count, mujoco_loaded, trimesh_loaded = out.stdout.split()
     assert int(count) >= 21
     assert mujoco_loaded == "False" and trimesh_loaded == "False"
+
+
+def test_no_module_outside_tasks_reads_a_private_env_attribute():
+    """The env's public views (`episode_reference`, `state_layout`, `step_count`) are the seam:
+    a change inside `DexEnv` cannot silently break the oracle or the evaluation."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent / "dexbench"
+    bad = [f"{p.relative_to(root)}:{i}" for p in root.rglob("*.py") if "tasks" not in p.parts
+           for i, line in enumerate(p.read_text().splitlines(), 1)
+           if re.search(r"\benv\._[a-z]", line)]
+    assert not bad, bad
+
+
+def test_public_views_are_read_only_copies_of_this_episode():
+    env = gym.make("DexBench/Relocate-mustard-v1").unwrapped
+    env.reset(seed=3)
+    ref, lay = env.episode_reference(), env.state_layout
+    assert ref.object_pos.shape[0] == env.horizon + 1 and not ref.object_pos.flags.writeable
+    assert ref.start_object_pos.shape == (1, 3) and env.step_count == 0
+    a = lay.object_pos_qpos[0]
+    np.testing.assert_array_equal(env.data.qpos[a], ref.start_object_pos[0])
+    with pytest.raises(ValueError):
+        ref.goal[0, 0] = 1.0
+    env.step(env.reference_actions[1])
+    assert env.step_count == 1

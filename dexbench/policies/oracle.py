@@ -147,8 +147,10 @@ class OraclePolicy:
         self._models = [m] * s.samples
         self._rng = np.random.default_rng([s.seed, int(task_info.get("seed") or 0)])
         nu = len(env.index.actuators)
-        self._lo, self._hi = env._ctrl_lo, env._ctrl_hi
-        self._mid, self._half = env._ctrl_mid, env._ctrl_half
+        # Public, read-only views: this episode's reference and where things sit in the state.
+        self._ref, self._layout = env.episode_reference(), env.state_layout
+        self._lo, self._hi = self._layout.ctrl_lo, self._layout.ctrl_hi
+        self._mid, self._half = (self._hi + self._lo) / 2.0, (self._hi - self._lo) / 2.0
         self._ref_u = env.ref_targets  # (horizon + 1, nu)
         groups, slide = _actuator_groups(env)
         arm = groups < 0
@@ -204,33 +206,33 @@ class OraclePolicy:
 
     def _costs(self, k: int, plans: np.ndarray) -> np.ndarray:
         """(N,) cost of each rollout in ``self._states`` (``plans``: their (N, H, nu) offsets)."""
-        env, s = self.env, self.settings
+        env, s, ref, lay = self.env, self.settings, self._ref, self._layout
         ns, H = env.n_substeps, s.horizon
         states = self._states
         last = states[:, ns - 1 :: ns]  # (N, H, nstate): the state after each control step
         qpos = last[..., self._qpos]
         frames = np.minimum(np.arange(k + 1, k + 1 + H), env.horizon)
-        opos = qpos[..., env._opos_idx[0]]
-        oquat = qpos[..., env._oquat_idx[0]]
-        ref_pos = env._ep_ref_pos[frames, 0]
-        ref_quat = env._ep_ref_quat[frames, 0]
+        opos = qpos[..., lay.object_pos_qpos[0]]
+        oquat = qpos[..., lay.object_quat_qpos[0]]
+        ref_pos = ref.object_pos[frames, 0]
+        ref_quat = ref.object_quat[frames, 0]
         cost = s.w_pos * np.linalg.norm(opos - ref_pos, axis=-1)
         cost += s.w_rot * _quat_angle(oquat, ref_quat) / math.pi
         q = qpos[..., env.index.robot_qpos]
-        qref = env._ep_ref_qpos[frames]  # this episode's joints (moved with a "task" start)
+        qref = ref.robot_qpos[frames]  # this episode's joints (moved with a "task" start)
         if self._w_joint:
             cost += self._w_joint * np.mean((q - qref) ** 2, axis=-1)
         if self._w_tip or self._w_grasp:
             tips, grasp = self._hand_terms(qpos, opos, oquat, frames)
             cost += self._w_tip * tips
-            cost += self._w_grasp * np.where(env._pregrasp[frames], 0.0, 1.0 - grasp)
+            cost += self._w_grasp * np.where(ref.pregrasp[frames], 0.0, 1.0 - grasp)
         cost += s.w_reg * np.mean((plans / self._half) ** 2, axis=-1)
         # Free flight: object acceleration ≈ gravity while it is off the table.
-        vel = states[..., self._qvel][..., env._ovel_idx[:3]]  # (N, H·ns, 3)
+        vel = states[..., self._qvel][..., lay.object_vel_qvel[:3]]  # (N, H·ns, 3)
         prev = np.concatenate((np.broadcast_to(self._v0, (len(vel), 1, 3)), vel[:, :-1]), axis=1)
         acc = (vel - prev) / env.model.opt.timestep
-        z = states[..., self._qpos][..., env._opos_idx[0][2]]
-        off_table = z > env._start_opos[0, 2] + 0.005
+        z = states[..., self._qpos][..., lay.object_pos_qpos[0][2]]
+        off_table = z > ref.start_object_pos[0, 2] + 0.005
         flight = (np.linalg.norm(acc - self._gravity, axis=-1) < FLIGHT_TOLERANCE) & off_table
         cost += s.w_flight * flight.reshape(len(vel), H, ns).mean(axis=-1)
         cost[:, -1] *= s.terminal_weight
@@ -246,7 +248,7 @@ class OraclePolicy:
         `mujoco.mj_collision` at that state (1 = a thumb-opposed grasp)."""
         env, m, d = self.env, self.env.model, self._kin
         sites = env.index.keypoint_site
-        on_obj, code = env._on_object0, env._contact_code
+        on_obj, code = self._layout.geom_on_object0, self._layout.geom_contact_code
         N, H = qpos.shape[:2]
         kp = np.empty((N, H, len(sites), 3))
         grasp = np.zeros((N, H))
@@ -265,8 +267,9 @@ class OraclePolicy:
                         thumb = 1 in links
                         grasp[n, h] = 0.5 * thumb + 0.25 * min(len(links) - thumb, 2)
         rel = _to_frame(kp - opos[:, :, None], oquat)
-        ref_rel = _to_frame(env._ep_ref_kp[frames] - env._ep_ref_pos[frames, 0][:, None],
-                            env._ep_ref_quat[frames, 0])
+        ref = self._ref
+        ref_rel = _to_frame(ref.keypoints[frames] - ref.object_pos[frames, 0][:, None],
+                            ref.object_quat[frames, 0])
         return np.linalg.norm(rel - ref_rel, axis=-1).mean(axis=-1), grasp
 
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -275,9 +278,9 @@ class OraclePolicy:
             raise RuntimeError("OraclePolicy.act before reset(task_info)")
         env, s = self.env, self.settings
         m, d = env.model, env.data
-        k = env._k
+        k = env.step_count
         mujoco.mj_getState(m, d, self._state0, _STATE)
-        self._v0 = d.qvel[env._ovel_idx[:3]].copy()
+        self._v0 = d.qvel[self._layout.object_vel_qvel[:3]].copy()
         base = self._targets(k)
         full = self._full_ctrl
         full[:] = d.ctrl

@@ -47,6 +47,7 @@ SETTLE_STEPS = 40  # physics steps (0.1 s) that let the object settle at reset, 
 ENV_VERSION = 2
 _N_GROUPS = len(LINK_GROUPS)  # palm + five fingers
 _TABLE = _N_GROUPS  # contact code of the table in the per-geom contact lookup
+TABLE_CODE = _TABLE
 _LOOP_CONTACTS = 24  # below this many contacts, the contact pass is a plain loop
 _BAD = sorted(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
                                 mujoco.mjtWarning.mjWARN_BADQACC))
@@ -62,6 +63,44 @@ def _route_mujoco_warnings() -> None:
     ``MUJOCO_LOG.TXT`` file in the working directory (only if no handler is installed)."""
     if mujoco.get_mju_user_warning() is None:
         mujoco.set_mju_user_warning(lambda msg: _physics_log.warning("MuJoCo: %s", msg))
+
+
+@dataclass(frozen=True)
+class EpisodeReference:
+    """What the current episode asks for, per episode frame 0..horizon (after its seeded start):
+    world-frame positions (m), quaternions (wxyz), the robot joints (reference order), the
+    pre-grasp flags, the goal (K, 3) and the objects' positions at reset (K, 3). Read-only."""
+
+    object_pos: np.ndarray  # (N, K, 3)
+    object_quat: np.ndarray  # (N, K, 4)
+    keypoints: np.ndarray  # (N, M, 3)
+    robot_qpos: np.ndarray  # (N, nq)
+    pregrasp: np.ndarray  # (N,) bool
+    goal: np.ndarray  # (K, 3)
+    start_object_pos: np.ndarray  # (K, 3)
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Where a task's quantities sit in MuJoCo's vectors, for code that plans on copies of the
+    simulator state (the privileged oracle): per object the qpos addresses of its position (3)
+    and quaternion (4) and the qvel addresses of its 6-D velocity; per geom whether it belongs to
+    the first object and its contact code (link group 0..5, `TABLE_CODE`, −1 otherwise); the
+    actuator control bounds in action order. Read-only."""
+
+    object_pos_qpos: np.ndarray  # (K, 3)
+    object_quat_qpos: np.ndarray  # (K, 4)
+    object_vel_qvel: np.ndarray  # (6K,)
+    geom_on_object0: np.ndarray  # (ngeom,) bool
+    geom_contact_code: np.ndarray  # (ngeom,) int
+    ctrl_lo: np.ndarray  # (nu,)
+    ctrl_hi: np.ndarray  # (nu,)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    out = np.array(a, copy=True)
+    out.setflags(write=False)
+    return out
 
 
 @dataclass(frozen=True)
@@ -175,6 +214,29 @@ class DexEnv(gym.Env):
         self._on_object0_list = self._on_object0.tolist()
         self._contact_code_list = self._contact_code.tolist()
         self._no_contact = np.zeros(_N_GROUPS, dtype=bool)
+
+    # ------------------------------------------------------------------ public views
+    @property
+    def step_count(self) -> int:
+        """Control steps taken in the current episode."""
+        return self._k
+
+    def episode_reference(self) -> EpisodeReference:
+        """The current episode's reference (read-only copies; see `EpisodeReference`)."""
+        return EpisodeReference(
+            object_pos=_frozen(self._ep_ref_pos), object_quat=_frozen(self._ep_ref_quat),
+            keypoints=_frozen(self._ep_ref_kp), robot_qpos=_frozen(self._ep_ref_qpos),
+            pregrasp=_frozen(self._pregrasp), goal=_frozen(self._ep_goal),
+            start_object_pos=_frozen(self._start_opos))
+
+    @property
+    def state_layout(self) -> StateLayout:
+        """Addresses and codes into MuJoCo's vectors (see `StateLayout`)."""
+        return StateLayout(
+            object_pos_qpos=_frozen(self._opos_idx), object_quat_qpos=_frozen(self._oquat_idx),
+            object_vel_qvel=_frozen(self._ovel_idx), geom_on_object0=_frozen(self._on_object0),
+            geom_contact_code=_frozen(self._contact_code), ctrl_lo=_frozen(self._ctrl_lo),
+            ctrl_hi=_frozen(self._ctrl_hi))
 
     # ------------------------------------------------------------------ identity
     @property
