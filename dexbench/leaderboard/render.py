@@ -186,9 +186,10 @@ def markdown(boards_: Sequence[SuiteBoard]) -> str:
         for rank, s in b.entries:
             lines.append("| " + " | ".join(_md_cells(b, rank, s, cols)) + " |")
         parts.append("\n".join(lines) + "\n")
-    parts.append("`success` is each family's own success metric (Relocate: SR10), pooled over "
-                 "the suite's episodes; the interval is the 95% percentile bootstrap of that mean "
-                 "over episodes. Every number is recomputed from the submitted episode records. "
+    parts.append("`success` is each family's own success metric (Relocate: SR10_contact; see "
+                 "docs/METRICS.md), pooled over the suite's episodes; the interval is the 95% "
+                 "percentile bootstrap of that mean over episodes. Every number is recomputed from "
+                 "the submitted episode records. "
                  f"⚠ *fingerprint differs*: the entry ran another definition of some tasks than "
                  f"the `{BASELINE_ENTRY}` baseline (other data, meshes or code).\n")
     return "\n".join(parts)
