@@ -22,13 +22,13 @@ from dexbench.evaluation.summary import (
 from dexbench.tasks.factory import FAMILY_MODULES, get_family, make_env
 
 EXAMPLES = {
-    "Relocate": "DexBench/Relocate-mustard-v0",
-    "Track": "DexBench/Track-mustard-v0",
-    "Grasp": "DexBench/Grasp-mustard-v0",
-    "Pour": "DexBench/Pour-mustard-v0",
-    "PlaceInside": "DexBench/PlaceInside-mustard-v0",
-    "Bimanual": "DexBench/Bimanual-mustard-carry-shadow-v0",
-    "Conveyor": "DexBench/Conveyor-mustard-v0",
+    "Relocate": "DexBench/Relocate-mustard-v1",
+    "Track": "DexBench/Track-mustard-v1",
+    "Grasp": "DexBench/Grasp-mustard-v1",
+    "Pour": "DexBench/Pour-mustard-v1",
+    "PlaceInside": "DexBench/PlaceInside-mustard-v1",
+    "Bimanual": "DexBench/Bimanual-mustard-carry-shadow-v1",
+    "Conveyor": "DexBench/Conveyor-mustard-v1",
 }
 #: The scripted success per family: replay, or the reference oracle (objects teleported along the
 #: reference) where replay does not succeed on the built-in task. Conveyor: none (record-built).
@@ -39,7 +39,8 @@ SUCCEEDS = {"Relocate": "replay", "Track": "replay", "Grasp": "replay", "Pour": 
 def _play(task_id: str, policy: str, fling_at: int | None = None):
     """Run one episode; ``policy``: replay, reference (replay + teleport), zero, hold (always
     ``reference_actions[0]``) or fling (replay, then all actions +1 from step ``fling_at``)."""
-    env = make_env(task_id, teleport_object=policy == "reference")
+    # The nominal start: the scripted successes replay (or teleport along) the demonstration as is.
+    env = make_env(task_id, teleport_object=policy == "reference", start="nominal")
     _, info = env.reset(seed=0)
     flags = [info["is_success"]]
     actions = env.reference_actions
@@ -167,7 +168,7 @@ def test_frozen_hand_track_references_gate_on_the_object(data_root):
     tcdm = [e.id for e in list_tasks(family="Track", source="tcdm")]
     if not tcdm:
         pytest.skip("no TCDM/GRAB Track tasks in the shared data")
-    env = make_env("DexBench/Track-grab_banana-pass1-v0" if "DexBench/Track-grab_banana-pass1-v0"
+    env = make_env("DexBench/Track-grab_banana-pass1-v1" if "DexBench/Track-grab_banana-pass1-v1"
                    in tcdm else tcdm[0])
     assert env.reference.meta.get("hand_reference") == "pregrasp_only"
     env.reset(seed=0)
@@ -181,7 +182,7 @@ def test_frozen_hand_track_references_gate_on_the_object(data_root):
 
 
 def test_a_symmetric_object_is_scored_with_add_s():
-    env = make_env("DexBench/Track-tomato_soup_can-v0", teleport_object=True)
+    env = make_env("DexBench/Track-tomato_soup_can-v1", teleport_object=True, start="nominal")
     env.reset(seed=0)
     done = False
     k = 0
@@ -195,9 +196,9 @@ def test_a_symmetric_object_is_scored_with_add_s():
 
 
 @pytest.mark.parametrize("task_id, lower, higher", [
-    ("DexBench/Track-mustard-v0", ("E_r_deg", "E_t_cm", "E_ft_cm", "ADD_cm"),
+    ("DexBench/Track-mustard-v1", ("E_r_deg", "E_t_cm", "E_ft_cm", "ADD_cm"),
      ("ADD_AUC", "track_success")),
-    ("DexBench/Relocate-mustard-v0", ("E_o_cm", "E_h_cm"), ("SR_o", "SR_h", "SR10_contact")),
+    ("DexBench/Relocate-mustard-v1", ("E_o_cm", "E_h_cm"), ("SR_o", "SR_h", "SR10_contact")),
 ])
 def test_holding_zero_and_fling_and_stop_never_beat_replay(task_id, lower, higher):
     """`hold` (always the first reference action), `zero` and `fling` (replay, then every action
@@ -279,8 +280,8 @@ def test_tables_and_lines_show_each_familys_columns(episodes):
 def test_failed_records_zero_their_own_familys_success():
     from dexbench.evaluation.runner import failed_record
 
-    rec = failed_record("DexBench/Track-mustard-v0", 0, "build_error", "boom")
+    rec = failed_record("DexBench/Track-mustard-v1", 0, "build_error", "boom")
     assert rec["metrics"]["track_success"] == 0.0 and rec["metrics"]["success"] == 0.0
     assert "SR10" not in rec["metrics"] and math.isnan(rec["metrics"]["E_t_cm"])
-    rec = failed_record("DexBench/Relocate-mustard-v0", 0, "build_error", "boom")
+    rec = failed_record("DexBench/Relocate-mustard-v1", 0, "build_error", "boom")
     assert rec["metrics"]["SR10"] == 0.0 and rec["metrics"]["SR10_contact"] == 0.0

@@ -207,7 +207,7 @@ def test_every_builtin_pip_hand_id_has_one_fingerprint_with_and_without_data(dat
 
 
 def test_grab_track_tasks_use_the_grab_meshes(data_root):
-    env = gym.make("DexBench/Track-grab_hammer-use1-v0").unwrapped
+    env = gym.make("DexBench/Track-grab_hammer-use1-v1").unwrapped
     assert env.object_mesh == "grab" and len(env.fingerprint) == 64
     env.reset(seed=0)
     env.step(env.action_space.sample() * 0)
