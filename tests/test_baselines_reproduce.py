@@ -47,7 +47,7 @@ def test_committed_default_baseline_reproduces(policy, monkeypatch, tmp_path):
     committed = json.loads((ROOT / policy / "results.json").read_text())
     monkeypatch.setenv("DEXBENCH_DATA", "")
     suite = load_suite("default")
-    fresh = evaluate(list(suite.tasks), policy, suite.episodes, suite.seed, suite=suite)
+    fresh = evaluate(list(suite.tasks), policy, suite.episodes, suite.seed, suite=suite, workers=2)
     old = {(e["task_id"], e["seed"]): e for e in committed["episodes"]}
     for rec in to_jsonable(fresh["episodes"]):
         key = (rec["task_id"], rec["seed"])
