@@ -37,3 +37,16 @@ def pytest_runtest_makereport(item, call):
         report.outcome = "skipped"
         report.longrepr = (str(item.path), item.location[1] or 0,
                            f"Skipped: {str(call.excinfo.value).splitlines()[0]}")
+
+
+@pytest.fixture
+def data_root_without_scans(data_root, monkeypatch, tmp_path):
+    """A data root holding the DexYCB-derived references but no YCB scans (set as DEXBENCH_DATA)."""
+    from dexbench.assets.objects import loader
+
+    root = tmp_path / "data"
+    root.mkdir()
+    (root / "dexycb_vividex").symlink_to(data_root / "dexycb_vividex")
+    monkeypatch.setenv("DEXBENCH_DATA", str(root))
+    loader.clear_memory_cache()
+    return root

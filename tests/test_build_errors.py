@@ -311,14 +311,7 @@ def test_a_corrupt_shipped_file_is_a_recorded_failed_episode(monkeypatch, tmp_pa
     assert res["episodes"][1]["error"] is None
 
 
-def test_a_missing_scan_is_a_recorded_failed_episode(data_root, monkeypatch, tmp_path):
-    from dexbench.assets.objects import loader
-
-    root = tmp_path / "data"
-    root.mkdir()
-    (root / "dexycb_vividex").symlink_to(data_root / "dexycb_vividex")
-    monkeypatch.setenv("DEXBENCH_DATA", str(root))
-    loader.clear_memory_cache()
+def test_a_missing_scan_is_a_recorded_failed_episode(data_root_without_scans):
     res = evaluate(["DexBench/Relocate-mustard-s01_20200709_143211-v1", OK_TASK], "zero", 1, 0)
     msg = _one_line_build_error(res["episodes"][0])
     assert "006_mustard_bottle/textured.obj" in msg and "DEXBENCH_DATA" in msg

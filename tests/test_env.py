@@ -221,7 +221,8 @@ def test_registration_is_import_light():
 
 
 def test_no_module_outside_tasks_reads_a_private_env_attribute():
-    """The env's public views (`episode_reference`, `state_layout`, `step_count`) are the seam:
+    """The env's public views (`episode_reference`, `state_layout`, `step_count`, `pregrasp_mask`,
+    `start_object_pos`) are the seam:
     a change inside `DexEnv` cannot silently break the oracle or the evaluation."""
     import re
     from pathlib import Path
@@ -238,9 +239,10 @@ def test_public_views_are_read_only_copies_of_this_episode():
     env.reset(seed=3)
     ref, lay = env.episode_reference(), env.state_layout
     assert ref.object_pos.shape[0] == env.horizon + 1 and not ref.object_pos.flags.writeable
-    assert ref.start_object_pos.shape == (1, 3) and env.step_count == 0
+    assert env.start_object_pos.shape == (1, 3) and env.step_count == 0
+    assert env.pregrasp_mask.shape == (env.horizon + 1,) and not env.pregrasp_mask.flags.writeable
     a = lay.object_pos_qpos[0]
-    np.testing.assert_array_equal(env.data.qpos[a], ref.start_object_pos[0])
+    np.testing.assert_array_equal(env.data.qpos[a], env.start_object_pos[0])
     with pytest.raises(ValueError):
         ref.goal[0, 0] = 1.0
     env.step(env.reference_actions[1])

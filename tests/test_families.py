@@ -9,20 +9,11 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
+from family_examples import EXAMPLES
 
 from dexbench.cli import main
 from dexbench.evaluation import evaluate
 from dexbench.registry import RULES, list_tasks
-
-EXAMPLES = {
-    "Relocate": "DexBench/Relocate-mustard-v1",
-    "Track": "DexBench/Track-mustard-v1",
-    "Grasp": "DexBench/Grasp-mustard-v1",
-    "Pour": "DexBench/Pour-mustard-v1",
-    "PlaceInside": "DexBench/PlaceInside-mustard-v1",
-    "Bimanual": "DexBench/Bimanual-mustard-carry-shadow-v1",
-    "Conveyor": "DexBench/Conveyor-mustard-v1",
-}
 
 
 def test_every_family_has_an_example():

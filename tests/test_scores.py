@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from family_examples import EXAMPLES
 
 from dexbench.evaluation.summary import (
     FAMILY_COLUMNS,
@@ -21,15 +22,6 @@ from dexbench.evaluation.summary import (
 )
 from dexbench.tasks.factory import FAMILY_MODULES, get_family, make_env
 
-EXAMPLES = {
-    "Relocate": "DexBench/Relocate-mustard-v1",
-    "Track": "DexBench/Track-mustard-v1",
-    "Grasp": "DexBench/Grasp-mustard-v1",
-    "Pour": "DexBench/Pour-mustard-v1",
-    "PlaceInside": "DexBench/PlaceInside-mustard-v1",
-    "Bimanual": "DexBench/Bimanual-mustard-carry-shadow-v1",
-    "Conveyor": "DexBench/Conveyor-mustard-v1",
-}
 #: The scripted success per family: replay, or the reference oracle (objects teleported along the
 #: reference) where replay does not succeed on the built-in task. Conveyor: none (record-built).
 SUCCEEDS = {"Relocate": "replay", "Track": "replay", "Grasp": "replay", "Pour": "reference",

@@ -113,7 +113,7 @@ def test_shipped_data_off_recomputes_the_same_task(monkeypatch, tmp_path):
     _fresh_caches(monkeypatch, tmp_path)
     monkeypatch.setenv("DEXBENCH_SHIPPED", "0")
     env = gym.make("DexBench/Relocate-banana-v1").unwrapped
-    assert env.fingerprint == fp or pytest.fail(
+    assert env.fingerprint == fp, (
         "built-in data recomputed here differs from the shipped data: coacd or the demonstrator "
         "is not reproducible on this machine (the shipped data is what every machine uses)")
 
@@ -154,14 +154,7 @@ def test_builtin_tasks_can_ask_for_the_scanned_meshes(data_root):
     assert env.fingerprint != gym.make("DexBench/Relocate-mustard-v1").unwrapped.fingerprint
 
 
-def test_a_dexycb_task_without_its_scan_is_an_error_not_a_fallback(data_root, monkeypatch, tmp_path):
-    from dexbench.assets.objects import loader
-
-    root = tmp_path / "data"
-    root.mkdir()
-    (root / "dexycb_vividex").symlink_to(data_root / "dexycb_vividex")
-    monkeypatch.setenv("DEXBENCH_DATA", str(root))
-    loader.clear_memory_cache()
+def test_a_dexycb_task_without_its_scan_is_an_error_not_a_fallback(data_root_without_scans):
     from dexbench.tasks.factory import make_env
 
     with pytest.raises(AssetError) as err:

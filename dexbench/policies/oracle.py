@@ -149,6 +149,7 @@ class OraclePolicy:
         nu = len(env.index.actuators)
         # Public, read-only views: this episode's reference and where things sit in the state.
         self._ref, self._layout = env.episode_reference(), env.state_layout
+        self._pregrasp, self._start_opos = env.pregrasp_mask, env.start_object_pos
         self._lo, self._hi = self._layout.ctrl_lo, self._layout.ctrl_hi
         self._mid, self._half = (self._hi + self._lo) / 2.0, (self._hi - self._lo) / 2.0
         self._ref_u = env.ref_targets  # (horizon + 1, nu)
@@ -219,20 +220,20 @@ class OraclePolicy:
         cost = s.w_pos * np.linalg.norm(opos - ref_pos, axis=-1)
         cost += s.w_rot * _quat_angle(oquat, ref_quat) / math.pi
         q = qpos[..., env.index.robot_qpos]
-        qref = ref.robot_qpos[frames]  # this episode's joints (moved with a "task" start)
+        qref = ref.qpos[frames]  # this episode's joints (moved with a "task" start)
         if self._w_joint:
             cost += self._w_joint * np.mean((q - qref) ** 2, axis=-1)
         if self._w_tip or self._w_grasp:
             tips, grasp = self._hand_terms(qpos, opos, oquat, frames)
             cost += self._w_tip * tips
-            cost += self._w_grasp * np.where(ref.pregrasp[frames], 0.0, 1.0 - grasp)
+            cost += self._w_grasp * np.where(self._pregrasp[frames], 0.0, 1.0 - grasp)
         cost += s.w_reg * np.mean((plans / self._half) ** 2, axis=-1)
         # Free flight: object acceleration ≈ gravity while it is off the table.
         vel = states[..., self._qvel][..., lay.object_vel_qvel[:3]]  # (N, H·ns, 3)
         prev = np.concatenate((np.broadcast_to(self._v0, (len(vel), 1, 3)), vel[:, :-1]), axis=1)
         acc = (vel - prev) / env.model.opt.timestep
         z = states[..., self._qpos][..., lay.object_pos_qpos[0][2]]
-        off_table = z > ref.start_object_pos[0, 2] + 0.005
+        off_table = z > self._start_opos[0, 2] + 0.005
         flight = (np.linalg.norm(acc - self._gravity, axis=-1) < FLIGHT_TOLERANCE) & off_table
         cost += s.w_flight * flight.reshape(len(vel), H, ns).mean(axis=-1)
         cost[:, -1] *= s.terminal_weight

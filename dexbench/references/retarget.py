@@ -305,12 +305,10 @@ def retarget_reference(ref: Reference, hand: HandSpec, penetration: bool = False
     from dexbench.assets.cache import build_once
 
     source, _ = source_keypoints(ref, hand.side)
-    settings = {"kind": "retarget", "version": RETARGET_VERSION, "hand": hand.name,
-                "hand_version": hand.version, "alpha": ALPHA,
-                "weights": (TIP_WEIGHT, WRIST_WEIGHT, AUX_WEIGHT)}
+    settings = _settings(hand)
     if shipped_as is not None and not penetration:
         path = shipped.lookup(shipped_retarget_name(shipped_as, hand.name),
-                              {**settings, "source32": _digest32(source)})
+                              _shipped_key(settings, source))
         if path is not None:
             with np.load(path, allow_pickle=False) as z:
                 return _finish(hand, source, z["qpos"], 0.0)
@@ -352,12 +350,21 @@ def shipped_retarget_name(shipped_as: str, hand: str) -> str:
     return f"retarget/{shipped_as}-{hand}.npz"
 
 
-def shipped_retarget_key(ref: Reference, hand: HandSpec) -> dict:
-    """What a shipped trajectory was made from (the builder writes it beside the file)."""
-    source, _ = source_keypoints(ref, hand.side)
+def _settings(hand: HandSpec) -> dict:
+    """The retargeter settings a trajectory depends on (part of every cache and shipped key)."""
     return {"kind": "retarget", "version": RETARGET_VERSION, "hand": hand.name,
             "hand_version": hand.version, "alpha": ALPHA,
-            "weights": (TIP_WEIGHT, WRIST_WEIGHT, AUX_WEIGHT), "source32": _digest32(source)}
+            "weights": (TIP_WEIGHT, WRIST_WEIGHT, AUX_WEIGHT)}
+
+
+def _shipped_key(settings: dict, source: np.ndarray) -> dict:
+    return {**settings, "source32": _digest32(source)}
+
+
+def shipped_retarget_key(ref: Reference, hand: HandSpec) -> dict:
+    """What a shipped trajectory was made from (the builder writes it beside the file; the lookup
+    in `retarget_reference` asks for the same key)."""
+    return _shipped_key(_settings(hand), source_keypoints(ref, hand.side)[0])
 
 
 def _finish(hand: HandSpec, source: np.ndarray, qpos32: np.ndarray, seconds: float) -> RetargetResult:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import gymnasium as gym
 import mujoco
@@ -63,21 +63,6 @@ def _route_mujoco_warnings() -> None:
     ``MUJOCO_LOG.TXT`` file in the working directory (only if no handler is installed)."""
     if mujoco.get_mju_user_warning() is None:
         mujoco.set_mju_user_warning(lambda msg: _physics_log.warning("MuJoCo: %s", msg))
-
-
-@dataclass(frozen=True)
-class EpisodeReference:
-    """What the current episode asks for, per episode frame 0..horizon (after its seeded start):
-    world-frame positions (m), quaternions (wxyz), the robot joints (reference order), the
-    pre-grasp flags, the goal (K, 3) and the objects' positions at reset (K, 3). Read-only."""
-
-    object_pos: np.ndarray  # (N, K, 3)
-    object_quat: np.ndarray  # (N, K, 4)
-    keypoints: np.ndarray  # (N, M, 3)
-    robot_qpos: np.ndarray  # (N, nq)
-    pregrasp: np.ndarray  # (N,) bool
-    goal: np.ndarray  # (K, 3)
-    start_object_pos: np.ndarray  # (K, 3)
 
 
 @dataclass(frozen=True)
@@ -221,13 +206,22 @@ class DexEnv(gym.Env):
         """Control steps taken in the current episode."""
         return self._k
 
-    def episode_reference(self) -> EpisodeReference:
-        """The current episode's reference (read-only copies; see `EpisodeReference`)."""
-        return EpisodeReference(
-            object_pos=_frozen(self._ep_ref_pos), object_quat=_frozen(self._ep_ref_quat),
-            keypoints=_frozen(self._ep_ref_kp), robot_qpos=_frozen(self._ep_ref_qpos),
-            pregrasp=_frozen(self._pregrasp), goal=_frozen(self._ep_goal),
-            start_object_pos=_frozen(self._start_opos))
+    def episode_reference(self) -> starts.EpisodeReference:
+        """What the current episode follows (after its seeded start), per episode frame
+        0..horizon: object poses, keypoints, goal, joints, actuator targets, replay actions
+        (world frame, m; read-only copies of `starts.EpisodeReference`)."""
+        ep = starts.current_reference(self)
+        return starts.EpisodeReference(*(_frozen(getattr(ep, f.name)) for f in fields(ep)))
+
+    @property
+    def pregrasp_mask(self) -> np.ndarray:
+        """(horizon + 1,) bool: which episode frames are the pre-grasp phase (read-only)."""
+        return _frozen(self._pregrasp)
+
+    @property
+    def start_object_pos(self) -> np.ndarray:
+        """(K, 3) the objects' positions after the current episode's reset (m, read-only)."""
+        return _frozen(self._start_opos)
 
     @property
     def state_layout(self) -> StateLayout:
