@@ -80,8 +80,8 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--split", metavar="S", default=None,
                     help="a split of the suite (e.g. seen_subjects, unseen_objects)")
     ev.add_argument("--policy", required=True, metavar="SPEC",
-                    help="zero, random, replay, reference (teleports objects), oracle (privileged MPPI), "
-                         "package.module:attr or file.py:attr")
+                    help="zero, random, replay, hold (the start pose), reference (teleports objects), "
+                         "oracle (privileged MPPI), package.module:attr or file.py:attr")
     ev.add_argument("--episodes", type=_positive_int, default=None, metavar="N",
                     help="episodes per task (default: the suite's, else 1)")
     ev.add_argument("--seed", type=int, default=None, metavar="S",

@@ -27,13 +27,13 @@ def test_contact_forces_hold_the_object_up():
     env.reset(seed=0)
     for k in range(u.horizon - 5):
         env.step(u.reference_actions[k + 1])
-    c = u._last_ctx.contacts.on(0)
-    assert len(c) > 0 and not u._last_ctx.object_table_contact
+    c = u.state.contacts.on(0)
+    assert len(c) > 0 and not u.state.object_table_contact
     lift = (c.normal_force[:, None] * c.normal + c.friction_force).sum(axis=0)
     weight = u.task.objects[0].mass * 9.81
     assert lift[2] == pytest.approx(weight, rel=0.15)
     # Normals point into the object: towards its centre of mass, for most contacts.
-    inward = ((u._last_ctx.object_com - c.pos) * c.normal).sum(axis=1)
+    inward = ((u.state.object_com - c.pos) * c.normal).sum(axis=1)
     assert (inward > 0).mean() > 0.7
     assert set(c.link.tolist()) <= set(range(6)) and 1 in c.link
 
@@ -81,7 +81,7 @@ def test_composed_value_is_the_weighted_sum_of_its_modules():
     parts = [ComposedReward(s) for s in ("position", "contact_force", "wrench_support")]
     for k in range(30):
         _, reward, *_, info = env.step(u.reference_actions[k + 1])
-        ctx = u._last_ctx
+        ctx = u.state
         values = [p(ctx)[0] for p in parts]
         assert reward == pytest.approx(values[0] + 0.5 * values[1] + 2 * values[2])
         assert reward == pytest.approx(sum(info["reward_terms"].values()))

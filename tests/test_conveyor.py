@@ -46,11 +46,11 @@ def _hold(env, k):
 def _joint_action(env, deltas):
     """Absolute action whose servo targets are home + ``deltas`` (joint name -> rad or m)."""
     u = env.unwrapped
-    q = u._start_qpos.copy()
+    q = u.episode_reference().start_qpos.copy()
     for name, dq in deltas.items():
         q[u.hand.joints.index(name)] += dq
     amap = ActuatorMap(u.model, u.index.robot_qpos, u.index.robot_dof, u.index.actuators)
-    return ((amap.static(q) - u._ctrl_mid) / u._ctrl_half).astype(np.float32)
+    return u.action_for_targets(amap.static(q))
 
 
 def _object_track(env, seed, steps):
@@ -132,7 +132,8 @@ def test_object_rides_at_the_belt_speed(fixture, request):
     assert xs[0, 0] == pytest.approx(cv.START_X, abs=0.01)  # starts at the region's entry edge
     # The episode's reference is the belt motion actually drawn.
     u = env.unwrapped
-    np.testing.assert_allclose(u._ep_ref_pos[160, 0], xs[0] + [speed * 4.0, 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(u.episode_reference().object_pos[160, 0],
+                               xs[0] + [speed * 4.0, 0.0, 0.0], atol=1e-9)
 
 
 @pytest.mark.parametrize("obj", CONVEYOR_OBJECTS)
@@ -158,13 +159,13 @@ def test_belt_moves_the_object_only_by_friction():
     u = env.unwrapped
     ridden = _object_track(env, seed=3, steps=80)[1]  # 2 s with friction: it rides
     m = u.model
-    m.geom_friction[u.belt_geom] = 0.0
+    m.geom_friction[u.hooks.belt_geom] = 0.0
     m.geom_friction[np.flatnonzero(u.index.geom_object == 0)] = 0.0
     speed, xs, _ = _object_track(env, seed=3, steps=80)
     belt_moved = speed * 2.0
     assert ridden[-1, 0] - ridden[0, 0] == pytest.approx(belt_moved, rel=0.02)
     assert abs(xs[-1, 0] - xs[0, 0]) < 0.05 * belt_moved  # frictionless: it stays behind
-    assert abs(u.data.qvel[u._belt_dof] - speed) < 1e-3  # while the belt runs on
+    assert abs(u.data.qvel[u.hooks.belt_dof] - speed) < 1e-3  # while the belt runs on
     env.close()
 
 
@@ -264,12 +265,12 @@ def test_success_rule_hand_made_cases():
 
 
 def test_reward_terms_follow_source_004():
-    from dexbench.rewards.base import StepContext
+    from dexbench.rewards.base import StepState
 
     def ctx(step, obj_z, grip_z, contact):
         tips = np.array([[0.0, 0.04, grip_z], [0.0, -0.04, grip_z]])
         fc = np.array([False, contact, contact, False, False, False])
-        return StepContext(step, step, True, np.array([0.0, 0.0, obj_z]), np.array([1.0, 0, 0, 0]),
+        return StepState(step, step, True, np.array([0.0, 0.0, obj_z]), np.array([1.0, 0, 0, 0]),
                            np.zeros(3), np.array([1.0, 0, 0, 0]), np.vstack([tips[:1], tips]),
                            np.zeros((3, 3)), fc, obj_z - 0.1, 0.0, False)
 
@@ -329,7 +330,7 @@ class PandaGrasp:
             t = (k - self.closed_at) * 0.025
             target = np.array([self.x0 + v * min(t, 0.6), 0.0, self.z0 + min(0.1, max(0.0, t - 0.6) * 0.1)])
         q = np.concatenate([self._ik(target), [fingers, fingers]])
-        return ((self.amap.static(q) - self.u._ctrl_mid) / self.u._ctrl_half).astype(np.float32)
+        return self.u.action_for_targets(self.amap.static(q))
 
 
 def _scripted_episode(env, seed=0):

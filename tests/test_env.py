@@ -220,18 +220,34 @@ def test_registration_is_import_light():
     assert mujoco_loaded == "False" and trimesh_loaded == "False"
 
 
-def test_no_module_outside_tasks_reads_a_private_env_attribute():
-    """The env's public views (`episode_reference`, `state_layout`, `step_count`, `pregrasp_mask`,
-    `start_object_pos`) are the seam:
-    a change inside `DexEnv` cannot silently break the oracle or the evaluation."""
+def test_no_module_outside_the_env_core_reads_a_private_env_attribute():
+    """The env's public views (`state`, `episode_reference`, `state_layout`, `step_count`,
+    `pregrasp_mask`, `start_object_pos`, `hooks`) are the seam: a change inside `DexEnv` cannot
+    silently break a family, the oracle, the evaluation or a test. Only the env core
+    (`tasks/env.py` and the start draws in `tasks/starts.py`) reads its private state."""
     import re
     from pathlib import Path
 
-    root = Path(__file__).resolve().parent.parent / "dexbench"
-    bad = [f"{p.relative_to(root)}:{i}" for p in root.rglob("*.py") if "tasks" not in p.parts
+    repo = Path(__file__).resolve().parent.parent
+    core = {repo / "dexbench" / "tasks" / "env.py", repo / "dexbench" / "tasks" / "starts.py"}
+    files = [*(repo / "dexbench").rglob("*.py"), *(repo / "tests").glob("*.py")]
+    bad = [f"{p.relative_to(repo)}:{i}" for p in files if p not in core
            for i, line in enumerate(p.read_text().splitlines(), 1)
-           if re.search(r"\benv\._[a-z]", line)]
+           if re.search(r"\b(env|u|self\.env)\._[a-z]", line)]
     assert not bad, bad
+
+
+def test_no_family_subclasses_the_env():
+    """Every family is `Family` data plus `FamilyHooks`: one `DexEnv` class runs them all."""
+    import importlib
+    import pkgutil
+
+    import dexbench.tasks
+    from dexbench.tasks.env import DexEnv
+
+    for mod in pkgutil.iter_modules(dexbench.tasks.__path__):
+        importlib.import_module(f"dexbench.tasks.{mod.name}")
+    assert DexEnv.__subclasses__() == []
 
 
 def test_public_views_are_read_only_copies_of_this_episode():

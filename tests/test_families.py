@@ -62,7 +62,7 @@ def test_bimanual_tracks_both_hands():
         env.step(u.reference_actions[k + 1])
     a = u.index.object_qpos[1]
     u.data.qpos[a:a + 3] += np.array([0.0, 0.6, 0.0])
-    _, _, term, _, info = env.step(u.reference_actions[u._k + 1])
+    _, _, term, _, info = env.step(u.reference_actions[u.step_count + 1])
     assert term and info["terminated_reason"] == "off_track"
     assert info["episode_metrics"]["track_success"] == 0.0
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dexbench.metrics.relocate import grasp_contact, relocate_metrics
-from dexbench.rewards import ComposedReward, StepContext, parse_reward_spec
+from dexbench.rewards import ComposedReward, StepState, parse_reward_spec
 from dexbench.rewards.position import position_reward, quat_angle
 
 IDENT = np.array([1.0, 0.0, 0.0, 0.0])
@@ -72,8 +72,8 @@ def test_position_reward_hand_computed():
     assert sq["object"] == pytest.approx(10 * math.exp(-50 * 0.005**2))
 
 
-def _ctx(pregrasp: bool) -> StepContext:
-    return StepContext(
+def _ctx(pregrasp: bool) -> StepState:
+    return StepState(
         step=1, frame=1, pregrasp=pregrasp, object_pos=np.zeros(3), object_quat=IDENT,
         ref_object_pos=np.array([0.0, 0.0, 0.004]), ref_object_quat=IDENT,
         keypoints=np.zeros((6, 3)), ref_keypoints=np.full((6, 3), 0.01),

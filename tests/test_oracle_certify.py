@@ -69,10 +69,19 @@ def test_oracle_is_deterministic_and_seeded():
 
 
 def test_one_sample_oracle_is_replay():
-    """Sample 0 is the unperturbed plan: with one sample the oracle commands the reference."""
+    """Sample 0 is the unperturbed plan: with one sample the oracle commands the reference —
+    as is, or moved with the object's perturbed start (`follow_object_start`), which moves the
+    pre-grasp approach by the drawn offset and leaves the goal frame's targets alone."""
+    from dexbench.policies.oracle import follow_object_start
+
     env = make_env(TASK)
-    acts = _actions(env, OraclePolicy(samples=1, horizon=2, knots=2), 5)
+    acts = _actions(env, OraclePolicy(samples=1, horizon=2, knots=2, follow_object_start=False), 5)
     np.testing.assert_allclose(acts, env.reference_actions[1:6], atol=1e-6)
+    acts = _actions(env, OraclePolicy(samples=1, horizon=2, knots=2), 5)
+    plan = follow_object_start(env, env.episode_reference())
+    np.testing.assert_allclose(acts, plan.actions[1:6], atol=1e-6)
+    assert env.start_draw["object_shift"] and not np.allclose(acts, env.reference_actions[1:6])
+    np.testing.assert_allclose(plan.actions[-1], env.reference_actions[-1], atol=1e-6)
 
 
 class _Probe:
@@ -114,8 +123,8 @@ def test_reference_robot_ctrl_round_trip(tmp_path):
 def test_certified_reference_replays_bit_for_bit(certified_home):
     """A certified (here: one-sample, i.e. replay) oracle episode becomes a reference whose
     replay re-runs the same physics exactly."""
-    cert = cert_mod.certify_task(TASK, attempts=1, settings=OracleSettings(samples=1, horizon=2,
-                                                                            knots=2))
+    cert = cert_mod.certify_task(TASK, attempts=1, settings=OracleSettings(
+        samples=1, horizon=2, knots=2, follow_object_start=False))
     assert cert["error"] is None
     assert cert["certified"], cert
     cid = cert["certified_task_id"]

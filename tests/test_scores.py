@@ -95,7 +95,8 @@ def test_conveyor_success_from_a_scripted_record():
     touching), no arm contact before the grasp: success; an arm touch before the grasp fails it."""
     from dataclasses import replace
 
-    from dexbench.tasks.conveyor import CONVEYOR, ConveyorRecord
+    from dexbench.tasks.conveyor import CONVEYOR
+    from dexbench.tasks.family import EpisodeRecord
 
     n = 4
     obj = np.array([[0.0, 0.0, 0.1]] * n)
@@ -106,13 +107,14 @@ def test_conveyor_success_from_a_scripted_record():
     fc = np.zeros((n, 6), bool)
     fc[1:, 1:3] = True
     ident = np.tile([1.0, 0, 0, 0], (n, 1, 1))
-    rec = ConveyorRecord(
+    flags = {name: np.zeros(n, bool) for name in
+             ("arm_object_contact", "arm_belt_contact", "object_belt_contact")}
+    rec = EpisodeRecord(
         object_pos=obj[:, None], object_quat=ident, ref_object_pos=obj[:, None], ref_object_quat=ident,
         keypoints=kp, ref_keypoints=kp, finger_contact=fc, pregrasp=np.ones(n, bool),
-        goal=obj[-1:], start_object_pos=obj[:1], arm_object_contact=np.zeros(n, bool),
-        arm_belt_contact=np.zeros(n, bool), object_belt_contact=np.zeros(n, bool), belt_speed=0.06)
+        goal=obj[-1:], start_object_pos=obj[:1], extra=flags, params={"belt_speed": 0.06})
     assert CONVEYOR.metrics(rec)["conveyor_success"] == 1.0 and CONVEYOR.success_so_far(rec)
-    touched = replace(rec, arm_object_contact=np.array([True, False, False, False]))
+    touched = replace(rec, extra={**flags, "arm_object_contact": np.array([True, False, False, False])})
     assert CONVEYOR.metrics(touched)["conveyor_success"] == 0.0
     assert not CONVEYOR.success_so_far(touched)
     assert not CONVEYOR.success_so_far(replace(rec, failed=True))
@@ -144,7 +146,7 @@ def test_grasp_quality_of_an_untouched_object_and_of_a_held_one(episodes):
     env, info, _ = episodes["Grasp", "zero"]
     m = info["episode_metrics"]
     assert m["lift_cm"] < 0.1 and not info["finger_contact"].any()  # on the table, untouched
-    assert env._table  # the table does support it: the residual ignores that support
+    assert env.state.object_table_contact  # the table does support it: the residual ignores that support
     assert m["wrench_residual"] == 1.0 and m["wrench_residual_raw"] == pytest.approx(1.0)
     assert m["Q1"] == 0.0 and m["penetration_final_mm"] == 0.0 and m["penetration_max_mm"] == 0.0
     env, info, _ = episodes["Grasp", "success"]
@@ -201,7 +203,7 @@ def test_holding_zero_and_fling_and_stop_never_beat_replay(task_id, lower, highe
         env, info, _ = _play(task_id, policy, fling_at=30)
         m = info["episode_metrics"]
         if policy == "fling":
-            assert info["terminated_reason"] == "off_track" and env._k < env.horizon
+            assert info["terminated_reason"] == "off_track" and env.step_count < env.horizon
         for key in lower:
             assert m[key] >= replay[key], (policy, key, m[key], replay[key])
         for key in higher:
@@ -226,7 +228,7 @@ def _records(episodes):
     out = []
     for fam in ("Relocate", "Track", "Grasp"):
         env, info, _ = episodes[fam, "success"]
-        out.append({"task_id": env.task_id, "seed": 0, "steps": env._k, "error": None,
+        out.append({"task_id": env.task_id, "seed": 0, "steps": env.step_count, "error": None,
                     "terminated_reason": info["terminated_reason"],
                     "metrics": {**info["episode_metrics"],
                                 "success": info["episode_metrics"][env.family.success_key]}})

@@ -25,8 +25,9 @@ def _start(env, **reset):
     env.reset(**reset)
     d, idx = env.data, env.index
     a = idx.object_qpos[0]
-    return (d.qpos[idx.robot_qpos].copy(), d.qpos[a:a + 7].copy(), env._ep_ref_pos.copy(),
-            env._ep_ref_kp.copy(), env._ep_goal.copy(), env.reference_actions.copy())
+    ep = env.episode_reference()
+    return (d.qpos[idx.robot_qpos].copy(), d.qpos[a:a + 7].copy(), ep.object_pos.copy(),
+            ep.keypoints.copy(), ep.goal.copy(), env.reference_actions.copy())
 
 
 # ---------------------------------------------------------------------------- start modes
@@ -60,15 +61,23 @@ def test_object_start_moves_the_object_only():
     assert len({tuple(np.round(p, 6)) for p in seen}) == len(seen)  # each seed its own start
 
 
+def _place(env, pos, quat):
+    """Put the first object at ``pos`` / ``quat`` (through the public state layout)."""
+    layout = env.state_layout
+    env.data.qpos[layout.object_pos_qpos[0]] = pos
+    env.data.qpos[layout.object_quat_qpos[0]] = quat
+
+
 def test_unsound_object_starts_are_rejected():
     env = make_env(TASK)
     env.reset()
-    pos, quat = env._ep_ref_pos[0, 0].copy(), env._ep_ref_quat[0, 0].copy()
-    env._set_object_pose(0, pos, quat)
+    ep = env.episode_reference()
+    pos, quat = ep.object_pos[0, 0].copy(), ep.object_quat[0, 0].copy()
+    _place(env, pos, quat)
     assert starts.object_start_clear(env, [0])
-    env._set_object_pose(0, env._ep_ref_kp[0, 1], quat)  # in the thumb
+    _place(env, env.episode_reference().keypoints[0, 1], quat)  # in the thumb
     assert not starts.object_start_clear(env, [0])
-    env._set_object_pose(0, pos + [0.5, 0.0, 0.0], quat)  # past the table's edge
+    _place(env, pos + [0.5, 0.0, 0.0], quat)  # past the table's edge
     assert not starts.object_start_clear(env, [0])
 
 
@@ -81,9 +90,9 @@ def test_task_start_moves_everything_rigidly_and_replay_still_works():
     assert max(abs(v) for v in draw["task_shift"]) <= starts.TASK_SHIFT
     g = starts.Rigid(draw["task_yaw"], tuple(nominal[2][0, 0, :2]) + (0.0,),
                      (*draw["task_shift"], 0.0))
-    np.testing.assert_allclose(env._ep_ref_pos, g.points(nominal[2]), atol=1e-12)
-    np.testing.assert_allclose(env._ep_ref_kp, g.points(nominal[3]), atol=1e-12)
-    np.testing.assert_allclose(env._ep_goal, g.points(nominal[4]), atol=1e-12)
+    np.testing.assert_allclose(env.episode_reference().object_pos, g.points(nominal[2]), atol=1e-12)
+    np.testing.assert_allclose(env.episode_reference().keypoints, g.points(nominal[3]), atol=1e-12)
+    np.testing.assert_allclose(env.episode_reference().goal, g.points(nominal[4]), atol=1e-12)
     assert rec["metrics"]["SR10"] == 1.0
     assert not np.array_equal(env.reference_actions, nominal[5])
 
@@ -98,10 +107,11 @@ def test_moved_joints_reproduce_the_moved_keypoints(task_id):
     m, d, idx = env.model, env.data, env.index
     for seed in range(3):
         env.reset(seed=seed)
-        for f in range(0, len(env._ep_ref_qpos), 3):
-            d.qpos[idx.robot_qpos] = env._ep_ref_qpos[f]
+        for f in range(0, len(env.episode_reference().qpos), 3):
+            d.qpos[idx.robot_qpos] = env.episode_reference().qpos[f]
             mujoco.mj_kinematics(m, d)
-            np.testing.assert_allclose(d.site_xpos[idx.keypoint_site], env._ep_ref_kp[f], atol=1e-9)
+            np.testing.assert_allclose(d.site_xpos[idx.keypoint_site],
+                                       env.episode_reference().keypoints[f], atol=1e-9)
 
 
 def test_transform_joints_covers_large_yaws_and_both_euler_branches():

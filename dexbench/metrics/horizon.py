@@ -7,7 +7,7 @@ frame it did not reach is scored as::
 
     error(frame after the end) = max(error at the last valid frame, cap)
 
-with ``cap`` = `POSITION_CAP` (0.25 m, the off-track distance ``dexbench.tasks.env.FAILURE_DISTANCE``)
+with ``cap`` = `POSITION_CAP` (0.25 m, the off-track distance ``dexbench.tasks.family.FAILURE_DISTANCE``)
 for every position error (object, fingertips, ADD / ADD-S distances) and `ROTATION_CAP_DEG` (180°,
 the largest rotation angle) for rotation errors. A distance of at least 0.25 m is a miss at every
 ADD threshold (1–9 cm), the SR_o (1 cm) and SR_h (5 cm) thresholds, so those frames count as misses
@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-POSITION_CAP = 0.25  # m, = dexbench.tasks.env.FAILURE_DISTANCE (SPEC §4, ViViDex obj_com_term)
+POSITION_CAP = 0.25  # m, = dexbench.tasks.family.FAILURE_DISTANCE (SPEC §4, ViViDex obj_com_term)
 ROTATION_CAP_DEG = 180.0  # deg, the largest angle between two orientations
 
 

@@ -96,6 +96,16 @@ class ReplayPolicy:
         return self._actions[k].copy()
 
 
+class HoldPolicy(ReplayPolicy):
+    """Hold still: always the first reference action (the start pose). A trivial baseline that
+    neither grasps nor fails early; it must never beat replay or the oracle on a tracked task."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        if self._actions is None:
+            raise RuntimeError("HoldPolicy.act before reset(task_info): no reference actions")
+        return self._actions[0].copy()
+
+
 class ReferenceOracle(ReplayPolicy):
     """Replay plus teleporting the objects along their reference after every step (the
     environment does it: ``env_kwargs``). Tracking metrics must be perfect — ADD-AUC 1.0 — so it
@@ -111,4 +121,5 @@ def _oracle() -> type:
 
 
 BASELINES: dict[str, type] = {"zero": ZeroPolicy, "random": RandomPolicy, "replay": ReplayPolicy,
+                              "hold": HoldPolicy,
                               "reference": ReferenceOracle, "oracle": _oracle()}

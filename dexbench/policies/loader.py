@@ -27,7 +27,7 @@ import numpy as np
 from dexbench.errors import DexBenchError
 from dexbench.policies.baselines import BASELINES, Policy
 
-FORMS = ("zero, random, replay, reference, package.module:attr, path/to/file.py:attr or "
+FORMS = ("zero, random, replay, hold, reference, package.module:attr, path/to/file.py:attr or "
          "tcp://HOST:PORT (a policy server)")
 
 

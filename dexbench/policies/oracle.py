@@ -74,8 +74,13 @@ class OracleSettings:
     w_grasp: float = 0.0  # per manipulation step without thumb + two other links on the object
     w_reg: float = 1.0  # per mean squared plan offset (fractions of the half control range)
     #: on references recorded in DexBench's physics (``meta["physical"]``, e.g. the built-in
-    #: ones) the keypoints are commanded, not achieved, positions: track the object only.
+    #: ones) the keypoints are commanded, not achieved, positions: track the object only —
+    #: from the nominal start only (a perturbed start needs the hand terms).
     trust_physical: bool = True
+    #: with an object-only start perturbation (``start="object"``), plan around the reference
+    #: moved with the object's drawn start offset, faded back to the reference over the
+    #: manipulation phase (`follow_object_start`): the grasp follows the object, the goal stays.
+    follow_object_start: bool = True
     terminal_weight: float = 2.0
     seed: int = 0
     threads: int = 0  # 0: os.cpu_count()
@@ -111,6 +116,45 @@ def _actuator_groups(env: Any) -> tuple[np.ndarray, np.ndarray]:
         slide[i] = m.jnt_type[joint] == mujoco.mjtJoint.mjJNT_SLIDE
         groups[i] = env.hand.link_group(m.body(m.jnt_bodyid[joint]).name)
     return groups, slide
+
+
+def follow_object_start(env: Any, ref: Any) -> Any:
+    """The reference the planner follows when the episode's object start was perturbed alone
+    (``env.start_draw``: one object yawed by ψ about its vertical and shifted by s): every frame
+    f moved by the rigid motion (ψ, s)·(1 − w_f) — object poses and keypoints exactly, the joints
+    and actuator targets as the blend (1 − w_f)·moved + w_f·reference of the fully moved solution
+    (`DexEnv.moved_reference`) — with w_f = 0 through the pre-grasp phase, rising linearly to 1
+    at the first frame where the reference object has reached its final position (within
+    1 mm). So the hand reaches and grasps where the object is, and carries it to the unmoved
+    goal. Unchanged without such a draw, for several perturbed objects, or for a hand without a
+    virtual mount."""
+    from dexbench.tasks.starts import NoMountError, Rigid
+
+    draw = env.start_draw
+    yaws = draw.get("object_yaw") or []
+    if len(yaws) != 1 or draw.get("fallback"):
+        return ref
+    yaw, shift = float(yaws[0]), (*(float(v) for v in draw["object_shift"][0]), 0.0)
+    pivot = (float(ref.object_pos[0, 0, 0]), float(ref.object_pos[0, 0, 1]), 0.0)
+    try:
+        moved = env.moved_reference(yaw, pivot, shift)
+    except NoMountError:
+        return ref
+    pre = np.asarray(env.pregrasp_mask)
+    p = int(np.flatnonzero(pre)[-1])
+    final = ref.object_pos[-1, 0]
+    arrived = np.flatnonzero(np.linalg.norm(ref.object_pos[:, 0] - final, axis=-1) < 1e-3)
+    end = int(arrived[arrived > p][0]) if (arrived > p).any() else len(pre) - 1
+    w = np.clip((np.arange(len(pre)) - p) / max(end - p, 1), 0.0, 1.0)
+    pos, quat, kp = (np.array(a, dtype=float) for a in (ref.object_pos, ref.object_quat, ref.keypoints))
+    for f, wf in enumerate(w):
+        g = Rigid(yaw * (1.0 - wf), pivot, tuple(v * (1.0 - wf) for v in shift))
+        pos[f], quat[f], kp[f] = g.points(pos[f]), g.quats(quat[f]), g.points(kp[f])
+    blend = w[:, None]
+    qpos = (1.0 - blend) * moved.qpos + blend * ref.qpos
+    targets = (1.0 - blend) * moved.targets + blend * ref.targets
+    return replace(ref, object_pos=pos, object_quat=quat, keypoints=kp, qpos=qpos, targets=targets,
+                   actions=((1.0 - blend) * moved.actions + blend * ref.actions).astype(np.float32))
 
 
 class OraclePolicy:
@@ -150,9 +194,11 @@ class OraclePolicy:
         # Public, read-only views: this episode's reference and where things sit in the state.
         self._ref, self._layout = env.episode_reference(), env.state_layout
         self._pregrasp, self._start_opos = env.pregrasp_mask, env.start_object_pos
+        if s.follow_object_start:
+            self._ref = follow_object_start(env, self._ref)
         self._lo, self._hi = self._layout.ctrl_lo, self._layout.ctrl_hi
         self._mid, self._half = (self._hi + self._lo) / 2.0, (self._hi - self._lo) / 2.0
-        self._ref_u = env.ref_targets  # (horizon + 1, nu)
+        self._ref_u = self._ref.targets  # (horizon + 1, nu)
         groups, slide = _actuator_groups(env)
         arm = groups < 0
         # Individual noise (arm + palm/wrist), in control units per knot.
@@ -190,7 +236,12 @@ class OraclePolicy:
         self._qvel = slice(1 + m.nq, 1 + m.nq + m.nv)
         self._gravity = m.opt.gravity.copy()
         self.last_cost = math.nan
-        physical = bool(env.reference.meta.get("physical", False)) and s.trust_physical
+        # A physical reference replays exactly only from its nominal start: once the start is
+        # perturbed the hand must be kept on the (moved) reference by the joint and grasp terms.
+        draw = env.start_draw
+        perturbed = bool(draw.get("object_yaw") or draw.get("task_yaw") is not None)
+        physical = (bool(env.reference.meta.get("physical", False)) and s.trust_physical
+                    and not perturbed)
         self._w_joint = 0.0 if physical else s.w_joint
         self._w_tip = 0.0 if physical else s.w_tip
         self._w_grasp = 0.0 if physical else s.w_grasp

@@ -9,7 +9,7 @@ from __future__ import annotations
 import re
 
 from dexbench.errors import DexBenchError
-from dexbench.rewards.base import REWARDS, RewardModule, StepContext
+from dexbench.rewards.base import REWARDS, RewardModule, StepState
 
 _TERM = re.compile(r"^\s*(?:([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*\*\s*)?([a-z_][a-z0-9_]*)\s*$")
 
@@ -54,11 +54,11 @@ class ComposedReward(RewardModule):
         self.needs = frozenset().union(*(m.needs for _, m in self.parts))
         self._names: dict[tuple[str, str], str] = {}
 
-    def reset(self, ctx: StepContext) -> None:
+    def reset(self, ctx: StepState) -> None:
         for _, module in self.parts:
             module.reset(ctx)
 
-    def __call__(self, ctx: StepContext) -> tuple[float, dict[str, float]]:
+    def __call__(self, ctx: StepState) -> tuple[float, dict[str, float]]:
         total = 0.0
         terms: dict[str, float] = {}
         names = self._names

@@ -15,7 +15,7 @@ from functools import lru_cache
 import numpy as np
 
 from dexbench.grasp import MU, N_EDGES, ferrari_canny, primitive_wrenches, support, support_directions
-from dexbench.rewards.base import RewardModule, StepContext, register_reward
+from dexbench.rewards.base import RewardModule, StepState, register_reward
 
 FORCE_RAMP = (0.03, 0.01)  # m: w_f = clip((0.03 − d_f) / 0.01, 0, 1) (ManipTrans code, §C2)
 BETA, V = 0.2, 1.0  # CHORD band half-width and temperature (*choice*, SPEC §5)
@@ -59,7 +59,7 @@ def force_closure_reward(sim_wrenches: np.ndarray, directions: np.ndarray) -> fl
     return float((support(sim_wrenches, directions) > SUPPORT_EPS).mean())
 
 
-def _wrenches(contacts, ctx: StepContext) -> np.ndarray:
+def _wrenches(contacts, ctx: StepState) -> np.ndarray:
     if contacts is None or not len(contacts):
         return np.zeros((0, 6))
     return primitive_wrenches(contacts.pos, contacts.normal, ctx.object_com, mu=MU, d=N_EDGES,
@@ -76,7 +76,7 @@ class ContactForceReward(RewardModule):
 
     needs = frozenset({"contacts", "ref_contacts"})
 
-    def __call__(self, ctx: StepContext) -> tuple[float, dict[str, float]]:
+    def __call__(self, ctx: StepState) -> tuple[float, dict[str, float]]:
         c = ctx.contacts.on(0)
         forces = np.zeros(6)
         if len(c):
@@ -93,7 +93,7 @@ class WrenchSupportReward(RewardModule):
 
     needs = frozenset({"contacts", "ref_contacts"})
 
-    def __call__(self, ctx: StepContext) -> tuple[float, dict[str, float]]:
+    def __call__(self, ctx: StepState) -> tuple[float, dict[str, float]]:
         sim, ref = ctx.contacts.on(0), ctx.ref_contacts
         terms = wrench_support_terms(_wrenches(sim, ctx), _wrenches(ref, ctx), _finger_links(sim),
                                      _finger_links(ref), _directions())
@@ -109,7 +109,7 @@ class ForceClosureReward(RewardModule):
     def __init__(self, use_q1: bool = False) -> None:
         self.use_q1 = use_q1
 
-    def __call__(self, ctx: StepContext) -> tuple[float, dict[str, float]]:
+    def __call__(self, ctx: StepState) -> tuple[float, dict[str, float]]:
         sim = ctx.contacts.on(0)
         if self.use_q1:
             q1 = ferrari_canny(sim.pos, sim.normal, MU, ctx.object_com,

@@ -20,9 +20,9 @@ lost. What DexBench follows, term by term (terms are reported under these names)
   Reward_collision, "penalty for collisions", constant not recoverable [V]; *choice*: 100.
 
 "Held" and the gripper point are those of `dexbench.metrics.conveyor` (2 cm, lifted ≥ 1 cm,
-thumb + another finger in contact). The contact flags come from the Conveyor environment's
-context (``arm_belt_contact``, ``arm_object_contact`` attributes); with a plain `StepContext`
-they read as False, so the module also runs (without collision terms) on any task.
+thumb + another finger in contact). The contact flags come from the Conveyor family's
+per-step state (``StepState.extra["arm_belt_contact"]``, ``["arm_object_contact"]``); on another
+family's state they read as False, so the module also runs (without collision terms) on any task.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import math
 import numpy as np
 
 from dexbench.metrics.conveyor import HOLD_RADIUS, LIFT_MIN
-from dexbench.rewards.base import RewardModule, StepContext, register_reward
+from dexbench.rewards.base import RewardModule, StepState, register_reward
 
 APPROACH_WEIGHT = 1000.0  # per m of progress, Source 004 [U]
 GRASP_BONUS = 1000.0  # Source 004 [D]
@@ -42,7 +42,7 @@ COLLISION_PENALTY = 100.0  # per step, *choice*
 EPISODE_STEPS = 560  # 14 s at 40 Hz (Source 004's T)
 
 
-def _gripper_distance(ctx: StepContext) -> float:
+def _gripper_distance(ctx: StepState) -> float:
     tips = ctx.keypoints[1:]
     g = tips[0] if len(tips) < 2 else 0.5 * (tips[0] + tips[1:].mean(axis=0))
     dx = ctx.object_pos - g
@@ -70,11 +70,11 @@ class ConveyorReward(RewardModule):
         self._d_prev = 0.0
         self._grasped = False
 
-    def reset(self, ctx: StepContext) -> None:
+    def reset(self, ctx: StepState) -> None:
         self._d_prev = _gripper_distance(ctx)
         self._grasped = False
 
-    def __call__(self, ctx: StepContext) -> tuple[float, dict[str, float]]:
+    def __call__(self, ctx: StepState) -> tuple[float, dict[str, float]]:
         d = _gripper_distance(ctx)
         fc = ctx.finger_contact
         is_held = bool(d <= HOLD_RADIUS and ctx.object_lift >= LIFT_MIN and fc[1]
@@ -82,7 +82,7 @@ class ConveyorReward(RewardModule):
         first = is_held and not self._grasped
         self._grasped = self._grasped or is_held
         terms = conveyor_terms(self._d_prev, d, is_held, first, ctx.step,
-                               bool(getattr(ctx, "arm_belt_contact", False)),
-                               bool(getattr(ctx, "arm_object_contact", False)))
+                               bool(ctx.extra.get("arm_belt_contact", False)),
+                               bool(ctx.extra.get("arm_object_contact", False)))
         self._d_prev = d
         return sum(terms.values()), terms

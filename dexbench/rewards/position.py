@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from dexbench.rewards.base import RewardModule, StepContext, register_reward
+from dexbench.rewards.base import RewardModule, StepState, register_reward
 
 LIFT_THRESHOLD = 0.02  # m
 HAND_GATE = 0.01  # m
@@ -61,7 +61,7 @@ class PositionReward(RewardModule):
     def __init__(self, squared: bool = False) -> None:
         self.squared = squared
 
-    def __call__(self, ctx: StepContext) -> tuple[float, dict[str, float]]:
+    def __call__(self, ctx: StepState) -> tuple[float, dict[str, float]]:
         terms = position_reward(
             ctx.pregrasp, ctx.object_pos, ctx.object_quat, ctx.ref_object_pos,
             ctx.ref_object_quat, ctx.keypoints, ctx.ref_keypoints,

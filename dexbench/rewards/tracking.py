@@ -15,7 +15,8 @@ import math
 
 import numpy as np
 
-from dexbench.rewards.base import RewardModule, StepContext, register_reward
+from dexbench.metrics.layout import KeypointLayout
+from dexbench.rewards.base import RewardModule, StepState, register_reward
 from dexbench.rewards.position import quat_angle
 
 WRIST = (0.1, 40.0)
@@ -26,15 +27,16 @@ OBJECT_ROT = (1.0, 3.0)
 
 def tracking_reward(keypoints: np.ndarray, ref_keypoints: np.ndarray, object_pos: np.ndarray,
                     object_quat: np.ndarray, ref_object_pos: np.ndarray,
-                    ref_object_quat: np.ndarray, n_hands: int = 1) -> dict[str, float]:
-    """The named terms of the tracking reward (their sum is the reward); keypoints (M, 3) stack
-    ``n_hands`` hands, each its wrist then its fingertips."""
+                    ref_object_quat: np.ndarray, n_hands: int = 1,
+                    layout: KeypointLayout | None = None) -> dict[str, float]:
+    """The named terms of the tracking reward (their sum is the reward); keypoints (M, 3) as
+    ``layout`` says (default: ``n_hands`` equal hands, each its wrist then its fingertips)."""
+    layout = layout or KeypointLayout.stacked(len(keypoints), n_hands)
     diff = keypoints - ref_keypoints
-    err = np.sqrt((diff * diff).sum(axis=1)).tolist()
-    per_hand = len(err) // n_hands
+    err = np.sqrt((diff * diff).sum(axis=1))
     terms = {"wrist": 0.0, "fingers": 0.0}
-    for h in range(0, len(err), per_hand):
-        hand = err[h: h + per_hand]
+    for h in range(layout.n_hands):
+        hand = err[layout.of_hand(h)].tolist()
         terms["wrist"] += WRIST[0] * math.exp(-WRIST[1] * hand[0])
         terms["fingers"] += sum(w * math.exp(-k * e) for (w, k), e in zip(FINGERS, hand[1:], strict=False))
     dx = object_pos - ref_object_pos
@@ -48,7 +50,8 @@ def tracking_reward(keypoints: np.ndarray, ref_keypoints: np.ndarray, object_pos
 class TrackingReward(RewardModule):
     """`tracking_reward` on the step context (first object)."""
 
-    def __call__(self, ctx: StepContext) -> tuple[float, dict[str, float]]:
+    def __call__(self, ctx: StepState) -> tuple[float, dict[str, float]]:
         terms = tracking_reward(ctx.keypoints, ctx.ref_keypoints, ctx.object_pos, ctx.object_quat,
-                                ctx.ref_object_pos, ctx.ref_object_quat, ctx.n_hands)
+                                ctx.ref_object_pos, ctx.ref_object_quat,
+                                layout=ctx.keypoint_layout())
         return sum(terms.values()), terms

@@ -18,6 +18,8 @@ models with a left hand); the id's hand names the model, e.g. ``Bimanual-mustard
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import mujoco
 import numpy as np
 
@@ -25,7 +27,7 @@ from dexbench.references.reference import Reference
 from dexbench.references.retarget import mirrored, source_keypoints
 from dexbench.references.segments import moves
 from dexbench.tasks.family import Family
-from dexbench.tasks.track import track_episode_metrics, track_step_success
+from dexbench.tasks.track import TrackConfig, TrackHooks, track_episode_metrics, track_step_success
 
 REFERENCES = ("carry", "handover")
 CARRY_DX = 0.16  # m, objects' start offset from the centre (carry)
@@ -33,6 +35,18 @@ HANDOVER_DX = 0.14  # m, where the right hand picks the object up (= its carry l
 LOWER, RELEASE, COME_IN = 20, 16, 20  # frames
 RELEASE_RISE = 0.12  # m the right hand rises after putting the object down
 WAIT_OFFSET = np.array([-0.15, 0.0, 0.05])  # m, the left hand's waiting pose vs its approach start
+
+
+@dataclass(frozen=True)
+class BimanualConfig:
+    """The constants that define a Bimanual task (hashed into its fingerprint)."""
+
+    carry_dx_m: float = CARRY_DX
+    handover_dx_m: float = HANDOVER_DX
+    frames: tuple[int, int, int] = (LOWER, RELEASE, COME_IN)
+    release_rise_m: float = RELEASE_RISE
+    wait_offset_m: tuple[float, ...] = tuple(float(v) for v in WAIT_OFFSET)
+    gate: TrackConfig = TrackConfig()
 
 
 def _mat(q: np.ndarray) -> np.ndarray:
@@ -108,6 +122,12 @@ def bimanual_reference(base, objects, hand, name: str = "carry"):
     return handover_reference(right_demo, base), objects[:1]
 
 
+class BimanualHooks(TrackHooks):
+    """Track's O(1) ``info["is_success"]`` over every object and both hands."""
+
+    all_objects = True
+
+
 BIMANUAL = Family(
     name="Bimanual",
     goal_text="two hands: carry two objects apart (carry) or pass one from the right hand to the "
@@ -121,4 +141,6 @@ BIMANUAL = Family(
     make_reference=bimanual_reference,
     tracked_objects=2,
     two_hands=True,
+    hooks=BimanualHooks,
+    config=BimanualConfig(),
 )

@@ -46,7 +46,7 @@ reward ``conveyor``.
 Reference (`conveyor_reference`): the object riding the belt at the nominal mid speed
 ``NOMINAL_SPEED`` (0.0665 m/s) for 561 frames, the robot holding ``home_qpos`` (keypoints by
 forward kinematics); ``pregrasp_step`` = T − 1 (the reference never grasps: it is a belt track,
-not a demonstration). `ConveyorEnv` rebuilds the episode's object track at every reset from the
+not a demonstration). `ConveyorHooks` rebuilds the episode's object track at every reset from the
 settled start and the drawn speed, so ``info["ref_object_pos"]``, the observation's
 ``object_to_next_ref`` and the goal (the track's last point) follow the belt motion actually
 drawn. Policies: in ``action_mode="residual"`` a zero action holds the home pose.
@@ -55,20 +55,18 @@ drawn. Policies: in ``action_mode="residual"`` a zero action holds the home pose
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, replace
 
-import gymnasium as gym
 import mujoco
 import numpy as np
 import trimesh
 
 from dexbench.assets.scene import TIMESTEP, build_scene
-from dexbench.metrics.conveyor import conveyor_metrics, gripper_point, held
+from dexbench.metrics.conveyor import HOLD_RADIUS, LIFT_MIN, conveyor_metrics, gripper_point, held
 from dexbench.references.reference import Reference
-from dexbench.rewards.base import StepContext
 from dexbench.rewards.conveyor import EPISODE_STEPS
-from dexbench.tasks.env import N_SUBSTEPS, DexEnv
-from dexbench.tasks.family import EpisodeRecord, Family
+from dexbench.tasks.env import N_SUBSTEPS
+from dexbench.tasks.family import EpisodeRecord, Family, FamilyHooks
 
 SPEED_RANGE = (0.05, 0.083)  # m/s, Source 004: 3–5 m/min [D]
 NOMINAL_SPEED = 0.5 * (SPEED_RANGE[0] + SPEED_RANGE[1])  # m/s, the reference track
@@ -251,34 +249,28 @@ def conveyor_reference(base: Reference, objects: tuple, hand) -> tuple[Reference
         meta={"source": "conveyor", "name": base.meta.get("name", "builtin"),
               "belt_speed": NOMINAL_SPEED,
               "notes": "object riding the belt at the nominal speed; robot holds home_qpos. "
-                       "ConveyorEnv rebuilds the object track from each episode's drawn speed."},
+                       "The Conveyor hooks rebuild the object track from each episode's drawn speed."},
     )
     return ref, (asset,)
 
 
-# ---------------------------------------------------------------------------- environment
-@dataclass(slots=True)
-class ConveyorContext(StepContext):
-    """`StepContext` plus the belt contacts the ``conveyor`` reward reads."""
-
-    arm_belt_contact: bool = False  # arm link or palm/hand touches the belt
-    arm_object_contact: bool = False  # arm link (not palm, not fingers) touches the object
-    finger_belt_contact: bool = False
-    object_belt_contact: bool = False
-    belt_speed: float = 0.0  # m/s, drawn at reset
-
-
-_CTX_FIELDS = tuple(f.name for f in fields(StepContext))
-
-
+# ---------------------------------------------------------------------------- family hooks
 @dataclass(frozen=True)
-class ConveyorRecord(EpisodeRecord):
-    """`EpisodeRecord` plus per-frame (N,) contact flags and the episode's belt speed (m/s)."""
+class ConveyorConfig:
+    """The constants that define a Conveyor task (hashed into its fingerprint)."""
 
-    arm_object_contact: np.ndarray | None = None
-    arm_belt_contact: np.ndarray | None = None
-    object_belt_contact: np.ndarray | None = None
-    belt_speed: float = float("nan")
+    speed_range_m_s: tuple[float, float] = SPEED_RANGE
+    nominal_speed_m_s: float = NOMINAL_SPEED
+    episode_s: float = EPISODE_S
+    region_center_m: tuple[float, float] = REGION_CENTER
+    region_half_m: tuple[float, float] = REGION_HALF
+    belt_top_m: float = BELT_TOP
+    belt_half_width_m: float = BELT_HALF_WIDTH
+    belt_kv: float = BELT_KV
+    belt_friction: tuple[float, float, float] = BELT_FRICTION
+    hold_radius_m: float = HOLD_RADIUS
+    lift_min_m: float = LIFT_MIN
+    failures: tuple[str, ...] = FAILURES
 
 
 # geom codes for the contact table
@@ -289,36 +281,48 @@ for _a, _b, _f in ((_ARM, _BELT, _F_ARM_BELT), (_HAND, _BELT, _F_ARM_BELT),
                    (_FINGER, _BELT, _F_FINGER_BELT), (_ARM, _OBJECT, _F_ARM_OBJECT),
                    (_OBJECT, _BELT, _F_OBJECT_BELT)):
     _PAIR[_a][_b] = _PAIR[_b][_a] = _f
+_FLAGS = (("arm_belt_contact", _F_ARM_BELT), ("arm_object_contact", _F_ARM_OBJECT),
+          ("finger_belt_contact", _F_FINGER_BELT), ("object_belt_contact", _F_OBJECT_BELT))
 
 
-class ConveyorEnv(DexEnv):
-    """`DexEnv` with a driven belt: per-episode speed, belt contacts, Conveyor terminations."""
+def conveyor_failure(state) -> np.ndarray | str | None:
+    """Why a Conveyor episode fails at this step (one of `FAILURES`), or None (module doc).
+    Reads the step state's ``extra`` contact flags; on a batch of states (leading (B,) axes)
+    returns a (B,) array of reasons ("" for none)."""
+    x = state.extra
+    pos = np.asarray(state.objects_pos)[..., 0, :]
+    fc = np.asarray(state.finger_contact)
+    grasped = fc[..., 1] & fc[..., 2:].any(axis=-1) & ~np.asarray(x["object_belt_contact"])
+    off = (np.abs(pos[..., 1] - BELT_Y) > BELT_HALF_WIDTH) | (pos[..., 2] < BELT_TOP)
+    reason = np.where(np.asarray(x["arm_belt_contact"]), FAILURES[0],
+                      np.where(grasped, "", np.where(pos[..., 0] > REGION_X1, FAILURES[1],
+                                                     np.where(off, FAILURES[2], ""))))
+    if reason.ndim:
+        return reason
+    return str(reason) or None
 
-    def __init__(self, task, **kwargs) -> None:
-        start = kwargs.pop("start", None)
-        if start not in (None, "nominal", "object"):
-            raise ValueError(f"start={start!r}: a Conveyor task draws its belt speed at reset; "
-                             "the object always enters the region at its edge (start='nominal')")
-        super().__init__(task, start="nominal", **kwargs)
-        m = self.model
-        self.failure_distance = math.inf  # no off-track rule: the belt carries the object
-        self._belt_act = int(m.actuator(BELT_ACTUATOR).id)
+
+class ConveyorHooks(FamilyHooks):
+    """A driven belt: the episode's speed, the object's belt track, belt contacts, the Conveyor
+    failures (no off-track rule: the belt carries the object) and its ``info`` entries."""
+
+    own_start = "the belt speed"  # the whole start distribution
+
+    def __init__(self, env) -> None:
+        super().__init__(env)
+        m = env.model
+        self.failure_distance = math.inf
+        self.belt_actuator = int(m.actuator(BELT_ACTUATOR).id)
         belt_joint = m.joint(BELT_JOINT).id
-        self._belt_dof = int(m.jnt_dofadr[belt_joint])
-        self._belt_qpos = int(m.jnt_qposadr[belt_joint])
+        self.belt_dof = int(m.jnt_dofadr[belt_joint])
         self.belt_geom = int(m.geom(BELT_GEOM).id)
-        # The drive is not the policy's: drop it from the action set and rebuild the maps.
-        self.index.actuators = self.index.actuators[self.index.actuators != self._belt_act]
-        self._prepare_reference()
-        self._define_spaces()
         self._geom_code = self._geom_codes().tolist()
-        self.belt_speed = NOMINAL_SPEED
-        self._set_belt_speed(NOMINAL_SPEED)
-        self._flags = 0
+        self.set_belt_speed(NOMINAL_SPEED)
 
     def _geom_codes(self) -> np.ndarray:
-        m, idx = self.model, self.index
-        roots = {m.body(name).id for name in (self.hand.root_body, *self.hand.extra_roots)}
+        env = self.env
+        m, idx = env.model, env.index
+        roots = {m.body(name).id for name in (env.hand.root_body, *env.hand.extra_roots)}
         robot = np.zeros(m.nbody, dtype=bool)
         for b in range(1, m.nbody):  # parents come before children in MuJoCo's body order
             robot[b] = b in roots or robot[m.body_parentid[b]]
@@ -334,158 +338,68 @@ class ConveyorEnv(DexEnv):
         code[~collides] = _OTHER
         return code
 
-    def _set_belt_speed(self, speed: float) -> None:
-        self.model.actuator_biasprm[self._belt_act, 0] = BELT_KV * speed
+    def set_belt_speed(self, speed: float) -> None:
+        """Drive the belt at ``speed`` (m/s): the drive's bias kv·v*."""
+        self.env.model.actuator_biasprm[self.belt_actuator, 0] = BELT_KV * speed
 
-    # -------------------------------------------------------------- reset, state, reference
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        gym.Env.reset(self, seed=seed)
-        speed = float(self.np_random.uniform(*SPEED_RANGE))
+    def init_episode(self, rng, options) -> dict:
+        """Draw the belt speed, U(`SPEED_RANGE`) m/s; ``options={"belt_speed": v}`` forces it."""
+        speed = float(rng.uniform(*SPEED_RANGE))
         if options is not None and "belt_speed" in options:
             speed = float(options["belt_speed"])
             if not (math.isfinite(speed) and speed >= 0.0):
                 raise ValueError(f"belt_speed={speed!r}: give a speed >= 0 in m/s")
-        self.belt_speed = speed
-        self._set_belt_speed(speed)
-        self._init_state = None  # the settled start depends on the speed: recompute it
-        return super().reset(seed=None)  # the belt speed is the start distribution
+        self.set_belt_speed(speed)
+        return {"belt_speed": speed}
 
-    def _initial_state(self, rng):
-        state = super()._initial_state(rng)
-        # The object has settled riding the belt: the episode's reference is its belt track.
-        start = self.data.qpos[self._opos_idx[0]].copy()
-        quat = self.data.qpos[self._oquat_idx[0]].copy()
-        n = self.horizon + 1
-        self._ep_ref_pos = self._ep_ref_pos.copy()
-        self._ep_ref_pos[:, 0] = belt_track(start, self.belt_speed, n, self.control_dt)
-        self._ep_ref_quat = self._ep_ref_quat.copy()
-        self._ep_ref_quat[:, 0] = quat
-        self._ep_goal = self._ep_goal.copy()
-        self._ep_goal[0] = self._ep_ref_pos[-1, 0]
-        return state
+    def episode_reference(self, ep):
+        """The settled object's belt track at the drawn speed; its last point is the goal."""
+        env = self.env
+        layout = env.state_layout
+        start = env.data.qpos[layout.object_pos_qpos[0]].copy()
+        quat = env.data.qpos[layout.object_quat_qpos[0]].copy()
+        pos, oquat, goal = ep.object_pos.copy(), ep.object_quat.copy(), ep.goal.copy()
+        pos[:, 0] = belt_track(start, env.episode_params["belt_speed"], len(pos), env.control_dt)
+        oquat[:, 0] = quat
+        goal[0] = pos[-1, 0]
+        return replace(ep, object_pos=pos, object_quat=oquat, goal=goal)
 
-    # -------------------------------------------------------------- per-step quantities
-    def _read(self) -> None:
-        super()._read()
+    def extra_state(self) -> dict:
+        """Belt contacts (bool flags), the drawn belt speed and the measured belt velocity (m/s)."""
+        d = self.env.data
         flags = 0
-        n = self.data.ncon
+        n = d.ncon
         if n:
             code, pair = self._geom_code, _PAIR
-            for g1, g2 in self.data.contact.geom[:n].tolist():
+            for g1, g2 in d.contact.geom[:n].tolist():
                 flags |= pair[code[g1]][code[g2]]
-        self._flags = flags
+        out = {name: bool(flags & bit) for name, bit in _FLAGS}
+        out["belt_speed"] = float(self.env.episode_params.get("belt_speed", NOMINAL_SPEED))
+        out["belt_velocity"] = float(d.qvel[self.belt_dof])
+        return out
 
-    @property
-    def arm_belt_contact(self) -> bool:
-        return bool(self._flags & _F_ARM_BELT)
+    def failure(self, state) -> str | None:
+        return conveyor_failure(state)
 
-    @property
-    def arm_object_contact(self) -> bool:
-        return bool(self._flags & _F_ARM_OBJECT)
-
-    @property
-    def finger_belt_contact(self) -> bool:
-        return bool(self._flags & _F_FINGER_BELT)
-
-    @property
-    def object_belt_contact(self) -> bool:
-        return bool(self._flags & _F_OBJECT_BELT)
-
-    def _context(self, k: int) -> ConveyorContext:
-        base = super()._context(k)
-        return ConveyorContext(
-            *(getattr(base, name) for name in _CTX_FIELDS),
-            arm_belt_contact=self.arm_belt_contact, arm_object_contact=self.arm_object_contact,
-            finger_belt_contact=self.finger_belt_contact,
-            object_belt_contact=self.object_belt_contact, belt_speed=self.belt_speed,
-        )
-
-    def gripper_pos(self) -> np.ndarray:
-        """The gripper point (m, world) now: see `dexbench.metrics.conveyor.gripper_point`."""
-        return gripper_point(self._kp[1:])
-
-    def object_held(self) -> bool:
-        """The object is held now (within 2 cm of the gripper point, lifted, grasped)."""
-        lift = self._opos[0, 2] - self._start_opos[0, 2]
-        return bool(held(self._opos[0][None], self.gripper_pos()[None], np.array([lift]),
-                         self._fc[None])[0])
-
-    def failure_reason(self) -> str | None:
-        """Why the episode fails now (one of `FAILURES`), or None."""
-        if self._flags & _F_ARM_BELT:
-            return "arm_belt_contact"
-        fc = self._fc
-        grasped = bool(fc[1] and fc[2:].any()) and not self._flags & _F_OBJECT_BELT
-        if grasped:
-            return None
-        x, y, z = self._opos[0]
-        if x > REGION_X1:
-            return "object_left_region"
-        if abs(y - BELT_Y) > BELT_HALF_WIDTH or z < BELT_TOP:
-            return "object_off_belt"
-        return None
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = super().step(action)
-        if not terminated:
-            reason = self.failure_reason()
-            if reason is not None:
-                terminated, truncated = True, False
-                self._done = self._failed = True
-                info["terminated_reason"] = reason
-                info["episode_metrics"] = metrics = self.episode_metrics()
-                info["is_success"] = bool(metrics.get(self.family.success_key) == 1.0)
-        return obs, reward, terminated, truncated, info
-
-    # -------------------------------------------------------------- episode record
-    def _begin_record(self) -> None:
-        super()._begin_record()
-        n = self.horizon + 1
-        self._rec_flags = np.zeros(n, dtype=np.int64)
-
-    def _record(self, k: int) -> None:
-        super()._record(k)
-        self._rec_flags[k] = self._flags
-
-    def episode_record(self, full_horizon: bool = True) -> ConveyorRecord:
-        base = super().episode_record(full_horizon)
-        flags = self._rec_flags[: base.n_valid]
-        return ConveyorRecord(
-            **{f.name: getattr(base, f.name) for f in fields(base)},
-            arm_object_contact=(flags & _F_ARM_OBJECT) != 0,
-            arm_belt_contact=(flags & _F_ARM_BELT) != 0,
-            object_belt_contact=(flags & _F_OBJECT_BELT) != 0,
-            belt_speed=self.belt_speed,
-        )
-
-
-def conveyor_step_info(env) -> dict:
-    """Per-step ``info`` entries: belt speed (drawn, m/s) and measured belt velocity, contacts,
-    the gripper point and whether the object is held."""
-    if not isinstance(env, ConveyorEnv):
-        return {}
-    return {
-        "belt_speed": env.belt_speed,
-        "belt_velocity": float(env.data.qvel[env._belt_dof]),
-        "gripper_pos": env.gripper_pos(),
-        "object_held": env.object_held(),
-        "arm_belt_contact": env.arm_belt_contact,
-        "arm_object_contact": env.arm_object_contact,
-        "finger_belt_contact": env.finger_belt_contact,
-        "object_belt_contact": env.object_belt_contact,
-    }
+    def step_info(self, state) -> dict:
+        """The extra state, the gripper point and whether the object is held now."""
+        tips = state.keypoint_layout().tips
+        grip = gripper_point(state.keypoints[tips])
+        is_held = bool(held(state.object_pos[None], grip[None], np.array([state.object_lift]),
+                            state.finger_contact[None])[0])
+        return {**state.extra, "gripper_pos": grip, "object_held": is_held}
 
 
 def conveyor_episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
     """`dexbench.metrics.conveyor.conveyor_metrics` of an episode plus its belt speed."""
     n = len(rec.object_pos)
-    arm = getattr(rec, "arm_object_contact", None)
+    arm = rec.extra.get("arm_object_contact")
     out = conveyor_metrics(
-        rec.object_pos[:, 0], rec.keypoints[:, 1:], float(rec.start_object_pos[0, 2]),
+        rec.object_pos[:, 0], rec.keypoints[:, rec.layout.tips], float(rec.start_object_pos[0, 2]),
         rec.finger_contact, np.zeros(n, dtype=bool) if arm is None else arm, rec.failed,
         getattr(rec, "dt", CONTROL_DT),
     )
-    out["belt_speed"] = float(getattr(rec, "belt_speed", float("nan")))
+    out["belt_speed"] = float(rec.params.get("belt_speed", float("nan")))
     return out
 
 
@@ -500,7 +414,8 @@ CONVEYOR = Family(
     metrics=conveyor_episode_metrics,
     success_key="conveyor_success",
     scene=conveyor_scene,
-    step_info=conveyor_step_info,
-    env_class=ConveyorEnv,
+    hooks=ConveyorHooks,
+    passive_actuators=(BELT_ACTUATOR,),
     make_reference=conveyor_reference,
+    config=ConveyorConfig(),
 )

@@ -29,19 +29,21 @@ import numpy as np
 
 from dexbench.assets.actuation import ActuatorMap
 from dexbench.assets.hands import LINK_GROUPS, HandSpec
-from dexbench.assets.hands.spec import MANO_TIPS
 from dexbench.assets.scene import scene_index, scene_spec
 from dexbench.contacts import Contacts, hand_object_contacts, hand_object_penetration
 from dexbench.errors import ActionError, ReferenceFormatError
 from dexbench.references.ref_contacts import CONTACT_THRESHOLD, surface_queries
 from dexbench.references.reference import Reference
-from dexbench.rewards import ComposedReward, StepContext
+from dexbench.rewards import ComposedReward, StepState
 from dexbench.tasks import starts
-from dexbench.tasks.family import EpisodeRecord, Family
+from dexbench.tasks.family import (  # noqa: F401 (FAILURE_DISTANCE: re-exported)
+    FAILURE_DISTANCE,
+    EpisodeRecord,
+    Family,
+    hand_reference_frozen,
+)
 
 N_SUBSTEPS = 10
-FAILURE_DISTANCE = 0.25  # m, object–reference distance that ends an episode after pre-grasp
-# (= dexbench.metrics.horizon.POSITION_CAP, the error of a frame after an early end)
 RESIDUAL_SCALE = 0.1  # *choice*: residual actions span ±10 % of each control range
 SETTLE_STEPS = 40  # physics steps (0.1 s) that let the object settle at reset, hand held
 ENV_VERSION = 2
@@ -107,6 +109,12 @@ def _start_mode(task: Task, start: str | None, augment: bool | None) -> str:
         if start is not None:
             raise ValueError("pass start=... or the old augment=..., not both")
         start = "task" if augment else "nominal"
+    if task.family.hooks.own_start:  # the family draws its own start (Conveyor: the belt speed)
+        if start not in (None, "nominal", "object"):
+            raise ValueError(f"start={start!r}: a {task.family.name} task draws its own start at "
+                             f"reset, {task.family.hooks.own_start} (use start='nominal'; a suite's "
+                             "'object' means that draw too)")
+        return "nominal"
     if start is None:
         start = "nominal" if task.reference.meta.get("source") == "certified" else starts.DEFAULT_START
     if start not in starts.START_MODES:
@@ -169,6 +177,9 @@ class DexEnv(gym.Env):
         self._spec = scene_spec(task.hand, task.objects, task.family.scene)
         self.model = self._spec.compile()
         self.index = scene_index(self.model, task.hand, len(task.objects))
+        if task.family.passive_actuators:  # the scene's own drives (a belt) are not the policy's
+            passive = [self.model.actuator(name).id for name in task.family.passive_actuators]
+            self.index.actuators = self.index.actuators[~np.isin(self.index.actuators, passive)]
         self._fingerprint: str | None = None
         self.data = mujoco.MjData(self.model)
         self.control_dt = self.model.opt.timestep * self.n_substeps
@@ -181,7 +192,6 @@ class DexEnv(gym.Env):
             if self.start in ("task", "task+object") else None
         #: what the last reset drew: mode, draws tried, yaw/shift, object placement (before settling)
         self.start_draw: dict = {"mode": "nominal"}
-        self.failure_distance = FAILURE_DISTANCE
         idx = self.index
         self._opos_idx = np.array([[a + i for i in range(3)] for a in idx.object_qpos])
         self._oquat_idx = np.array([[a + 3 + i for i in range(4)] for a in idx.object_qpos])
@@ -190,15 +200,18 @@ class DexEnv(gym.Env):
         self._contact_code[idx.table_geom] = _TABLE
         self._on_object0 = idx.geom_object == 0
         # Keypoints stack one or two hands, each wrist first: info splits wrists and fingertips.
-        n_hands, m = max(1, len(task.hand.parts)), len(task.hand.keypoints)
-        self._n_hands = n_hands
-        wrists = [h * (m // n_hands) for h in range(n_hands)]
-        self._wrist_idx = wrists[0] if n_hands == 1 else np.array(wrists)
-        self._tip_idx = np.array([i for i in range(m) if i not in wrists])
+        self.keypoint_layout = task.hand.keypoint_layout()
+        wrists = self.keypoint_layout.wrists
+        self._wrist_idx = int(wrists[0]) if len(wrists) == 1 else wrists
+        self._tip_idx = self.keypoint_layout.tips
         self._prepare_contact_context()
         self._on_object0_list = self._on_object0.tolist()
         self._contact_code_list = self._contact_code.tolist()
         self._no_contact = np.zeros(_N_GROUPS, dtype=bool)
+        self.episode_params: dict = {}  # what the family drew for this episode (FamilyHooks)
+        self._extra: dict = {}
+        #: the family's run-time behaviour (`FamilyHooks`): made last, from the public views
+        self.hooks = task.family.hooks(self)
 
     # ------------------------------------------------------------------ public views
     @property
@@ -211,6 +224,18 @@ class DexEnv(gym.Env):
         0..horizon: object poses, keypoints, goal, joints, actuator targets, replay actions
         (world frame, m; read-only copies of `starts.EpisodeReference`)."""
         ep = starts.current_reference(self)
+        return starts.EpisodeReference(*(_frozen(getattr(ep, f.name)) for f in fields(ep)))
+
+    def moved_reference(self, yaw: float, pivot: np.ndarray, shift: np.ndarray
+                        ) -> starts.EpisodeReference:
+        """This episode's reference moved rigidly — a yaw (rad) about the vertical through
+        ``pivot``, then a ``shift`` (m, world) — with the joints re-solved for the moved mount
+        (`dexbench.tasks.starts.moved_reference`); read-only. Raises `starts.NoMountError` for a
+        hand without a virtual mount (Panda)."""
+        if self._mounts is None:
+            self._mounts = starts.find_mounts(self.model, self.index.robot_qpos, self.index.robot_dof)
+        g = starts.Rigid(float(yaw), tuple(float(v) for v in pivot), tuple(float(v) for v in shift))
+        ep = starts.moved_reference(self, starts.current_reference(self), g, self._mounts)
         return starts.EpisodeReference(*(_frozen(getattr(ep, f.name)) for f in fields(ep)))
 
     @property
@@ -232,6 +257,25 @@ class DexEnv(gym.Env):
             geom_contact_code=_frozen(self._contact_code), ctrl_lo=_frozen(self._ctrl_lo),
             ctrl_hi=_frozen(self._ctrl_hi))
 
+    @property
+    def failure_distance(self) -> float:
+        """The off-track distance of the family's failure rule (m; inf: none)."""
+        return self.hooks.failure_distance
+
+    @failure_distance.setter
+    def failure_distance(self, value: float) -> None:
+        self.hooks.failure_distance = float(value)
+
+    def action_for_targets(self, targets: np.ndarray) -> np.ndarray:
+        """The absolute-mode action (float32, in [−1, 1] where reachable) that commands the
+        actuator ``targets`` (nu,) — joint positions (rad, m) for position servos."""
+        return ((np.asarray(targets) - self._ctrl_mid) / self._ctrl_half).astype(np.float32)
+
+    @property
+    def state(self) -> StepState:
+        """The current step's `StepState` (read-only)."""
+        return self._last_ctx
+
     # ------------------------------------------------------------------ identity
     @property
     def object_mesh(self) -> str:
@@ -244,7 +288,8 @@ class DexEnv(gym.Env):
                 "hand": [self.hand.name, self.hand.version], "object_mesh": self.object_mesh,
                 "horizon": self.horizon, "reward": self.reward_spec, "action_mode": self.action_mode,
                 "start": self.start, "start_version": starts.START_VERSION,
-                "teleport_object": bool(self.teleport_object)}
+                "teleport_object": bool(self.teleport_object),
+                "family_config": self.family.config_dict()}
 
     @property
     def fingerprint(self) -> str:
@@ -314,9 +359,7 @@ class DexEnv(gym.Env):
         """Per-episode-frame reference contact geometry, for reward modules that need it."""
         needs = self.reward_fn.needs
         self._needs_contacts = bool(needs & {"contacts", "ref_contacts"})
-        kps = self.hand.keypoints
-        self._tip_links = np.array([1 + MANO_TIPS.index(kps[i].mano[0]) if kps[i].mano[0] in MANO_TIPS
-                                    else 0 for i in self._tip_idx])
+        self._tip_links = self.keypoint_layout.tip_groups
         self._ref_surface = None
         if "ref_contacts" in needs:
             self._ref_surface = surface_queries(self.ref_keypoints[:, self._tip_idx],
@@ -402,6 +445,7 @@ class DexEnv(gym.Env):
         d.qpos[idx.robot_qpos] = self._start_qpos
         d.qvel[idx.robot_dof] = 0.0
         d.time = 0.0
+        starts.set_episode_reference(self, self.hooks.episode_reference(starts.current_reference(self)))
         state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
         mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
         return state
@@ -442,6 +486,7 @@ class DexEnv(gym.Env):
         self._opos = d.qpos[self._opos_idx]
         self._oquat = d.qpos[self._oquat_idx]
         self._fc, self._table = self._contacts()
+        self._extra = self.hooks.extra_state()
 
     def _contacts(self) -> tuple[np.ndarray, bool]:
         """Which link groups (6,) and whether the table touch the first object: one vectorised
@@ -465,27 +510,32 @@ class DexEnv(gym.Env):
         seen = np.bincount(other + 1, minlength=_N_GROUPS + 2) > 0
         return seen[1 : _N_GROUPS + 1], bool(seen[_TABLE + 1])
 
-    def _context(self, k: int) -> StepContext:
+    def _step_state(self, k: int) -> StepState:
+        """The frozen `StepState` of episode step ``k`` (after `_read`)."""
         f = min(k, self.horizon)
-        ctx = StepContext(
-            step=k, frame=int(self._frames[f]), pregrasp=bool(self._pregrasp[f]),
-            object_pos=self._opos[0], object_quat=self._oquat[0],
-            ref_object_pos=self._ep_ref_pos[f, 0], ref_object_quat=self._ep_ref_quat[f, 0],
-            keypoints=self._kp, ref_keypoints=self._ep_ref_kp[f], finger_contact=self._fc,
-            object_lift=float(self._opos[0, 2] - self._start_opos[0, 2]),
-            ref_object_lift=float(self._ep_ref_pos[f, 0, 2] - self._ep_ref_pos[0, 0, 2]),
-            object_table_contact=self._table, n_hands=self._n_hands,
-        )
+        opos, ref_pos = self._opos, self._ep_ref_pos[f]
+        optional = {}
         if self._needs_contacts:
             idx = self.index
-            ctx.contacts = hand_object_contacts(self.model, self.data, idx.geom_link, idx.geom_object)
-            ctx.tip_links = self._tip_links
-            ctx.object_com = self.data.xipos[idx.object_body[0]].copy()
-            ctx.object_scale = float(self.task.objects[0].bounding_radius)
+            optional = dict(
+                contacts=hand_object_contacts(self.model, self.data, idx.geom_link, idx.geom_object),
+                tip_links=self._tip_links, object_com=self.data.xipos[idx.object_body[0]].copy(),
+                object_scale=float(self.task.objects[0].bounding_radius))
             if self._ref_surface is not None:
-                ctx.ref_contacts = self._ref_contacts(f)
-                ctx.ref_tip_distance = self._ref_surface["distance"][f]
-        return ctx
+                optional.update(ref_contacts=self._ref_contacts(f),
+                                ref_tip_distance=self._ref_surface["distance"][f])
+        return StepState(
+            step=k, frame=int(self._frames[f]), pregrasp=bool(self._pregrasp[f]),
+            object_pos=opos[0], object_quat=self._oquat[0],
+            ref_object_pos=ref_pos[0], ref_object_quat=self._ep_ref_quat[f, 0],
+            keypoints=self._kp, ref_keypoints=self._ep_ref_kp[f], finger_contact=self._fc,
+            object_lift=float(opos[0, 2] - self._start_opos[0, 2]),
+            ref_object_lift=float(ref_pos[0, 2] - self._ep_ref_pos[0, 0, 2]),
+            object_table_contact=self._table, layout=self.keypoint_layout,
+            objects_pos=opos, objects_quat=self._oquat,
+            objects_vel=self.data.qvel[self._ovel_idx].reshape(-1, 6), ref_objects_pos=ref_pos,
+            ref_objects_quat=self._ep_ref_quat[f], extra=self._extra, **optional,
+        )
 
     def _observation(self, k: int) -> np.ndarray:
         d, idx = self.data, self.index
@@ -507,7 +557,11 @@ class DexEnv(gym.Env):
         ``options={"start": mode}`` overrides the mode for this episode (drawn from the env's
         generator, seeded or not); the old ``{"augment": bool}`` means ``"task"`` / ``"nominal"``."""
         super().reset(seed=seed)
-        mode = _episode_start(self.start if seed is not None else "nominal", options)
+        self.episode_params = self.hooks.init_episode(self.np_random, options)
+        if self.hooks.own_start:
+            mode, self._init_state = "nominal", None  # the family's draw changes the start
+        else:
+            mode = _episode_start(self.start if seed is not None else "nominal", options)
         if mode != "nominal":
             self._state0 = self._initial_state(self.np_random, mode)
         else:
@@ -527,8 +581,8 @@ class DexEnv(gym.Env):
         self._failed = False
         self._read()
         self._start_opos = self._opos.copy()
-        ctx = self._context(0)
-        self._last_ctx = ctx  # the latest step context (reward probes read it)
+        ctx = self._step_state(0)
+        self._last_ctx = ctx  # the latest step state (`state`; reward probes read it)
         self.reward_fn.reset(ctx)
         self._begin_record()
         self._record(0)
@@ -579,22 +633,15 @@ class DexEnv(gym.Env):
             d.qvel[self._ovel_idx] = 0.0
             mujoco.mj_forward(self.model, d)
         self._read()
-        ctx = self._context(k)
+        ctx = self._step_state(k)
         self._last_ctx = ctx
         reward, terms = self.reward_fn(ctx)
         if physics_error is None:  # the restored start state is not a frame of the episode
             self._record(k)
         else:
             self._physics_error = True
-        n = min(self.family.tracked_objects, len(self.task.objects))
-        if n == 1:
-            dx = ctx.object_pos - ctx.ref_object_pos
-            off_track = (not ctx.pregrasp) and math.sqrt(float(dx @ dx)) > self.failure_distance
-        else:
-            dx = self._opos[:n] - self._ep_ref_pos[min(k, self.horizon), :n]
-            off_track = (not ctx.pregrasp) and bool(
-                ((dx * dx).sum(axis=1) > self.failure_distance**2).any())
-        terminated = off_track or physics_error is not None
+        reason = "physics_error" if physics_error else self.hooks.failure(ctx)
+        terminated = reason is not None
         truncated = (not terminated) and k >= self.horizon
         extra: dict = {"reward_terms": terms}
         if physics_error is not None:
@@ -605,12 +652,10 @@ class DexEnv(gym.Env):
             self._failed = terminated
             extra["episode_metrics"] = metrics = self.episode_metrics()
             extra["is_success"] = bool(metrics.get(self.family.success_key) == 1.0)
-            extra["terminated_reason"] = (
-                "physics_error" if physics_error else "off_track" if off_track else "horizon"
-            )
+            extra["terminated_reason"] = reason or "horizon"
         return self._observation(k), float(reward), terminated, truncated, self._info(ctx, extra)
 
-    def _info(self, ctx: StepContext, extra: dict) -> dict:
+    def _info(self, ctx: StepState, extra: dict) -> dict:
         tips, wrist = self._tip_idx, self._wrist_idx
         info = {
             "object_pos": ctx.object_pos.copy(),
@@ -623,10 +668,9 @@ class DexEnv(gym.Env):
             "step": ctx.step,
             "finger_contact": ctx.finger_contact.copy(),
         }
-        if self.family.step_info is not None:
-            info.update(self.family.step_info(self))
+        info.update(self.hooks.step_info(ctx))
         if "is_success" not in extra:
-            info["is_success"] = self.family.success_so_far(self.episode_record(full_horizon=False))
+            info["is_success"] = self.hooks.success(ctx)
         info.update(extra)
         return info
 
@@ -638,18 +682,18 @@ class DexEnv(gym.Env):
         self._rec_kp = np.zeros((n, M, 3))
         self._rec_fc = np.zeros((n, _N_GROUPS), dtype=bool)
         self._rec_pen = np.zeros(n) if self.family.records_penetration else None
+        self._rec_extra = {name: np.zeros(n, dtype=np.asarray(v).dtype)
+                           for name, v in self._extra.items() if np.ndim(v) == 0}
         self._n_rec = 0  # valid frames recorded
         self._physics_error = False
         if not hasattr(self, "_rec_static"):
-            meta = self.reference.meta
             objs = self.task.objects
             self._rec_static = dict(
                 object_points=tuple(o.surface_points for o in objs),
                 object_meshes=tuple(str(o.visual_mesh) for o in objs),
                 object_symmetric=tuple(bool(getattr(o.info, "symmetric", False)) for o in objs),
-                hand_reference_frozen=(meta.get("hand_reference") == "pregrasp_only"
-                                       or meta.get("source") in ("tcdm", "tcdm_grab")),
-                n_hands=max(1, len(self.hand.parts)),
+                hand_reference_frozen=hand_reference_frozen(self.reference),
+                n_hands=self.keypoint_layout.n_hands,
             )
 
     def _record(self, k: int) -> None:
@@ -660,6 +704,8 @@ class DexEnv(gym.Env):
         if self._rec_pen is not None:
             self._rec_pen[k] = hand_object_penetration(self.data, self.index.geom_link,
                                                        self.index.geom_object)
+        for name, column in self._rec_extra.items():
+            column[k] = self._extra[name]
         self._n_rec = k + 1
 
     def episode_record(self, full_horizon: bool = True) -> EpisodeRecord:
@@ -680,14 +726,15 @@ class DexEnv(gym.Env):
             horizon_pregrasp=self._pregrasp, physics_error=self._physics_error,
             goal_quat=self._ep_ref_quat[-1],
             hand_penetration=None if self._rec_pen is None else self._rec_pen[:n],
-            **self._rec_static,
+            keypoint_layout=self.keypoint_layout,
+            extra={name: column[:n] for name, column in self._rec_extra.items()},
+            params=dict(self.episode_params), **self._rec_static,
         )
 
     def episode_metrics(self) -> dict[str, float]:
         """The family's metrics of the current episode."""
         out = self.family.metrics(self.episode_record())
-        if self.family.final_metrics is not None:
-            out.update(self.family.final_metrics(self))
+        out.update(self.hooks.final_metrics())
         return out
 
     # ------------------------------------------------------------------ rendering

@@ -98,4 +98,4 @@ def make_env(task_id: str, object_mesh: str | None = None, reference_cut: bool =
     """``gymnasium.make`` entry point: ``object_mesh`` and ``reference_cut`` go to `load_task`;
     the other ``kwargs`` to `DexEnv` (reward, action_mode, start, ...)."""
     task = load_task(task_id, object_mesh=object_mesh, reference_cut=reference_cut)
-    return (task.family.env_class or DexEnv)(task, **kwargs)
+    return DexEnv(task, **kwargs)

@@ -19,12 +19,17 @@ the residual is 1.0 and Q1 0 (the worst values). Default reward: ``position``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import mujoco
 import numpy as np
 
 from dexbench.contacts import hand_object_contacts
 from dexbench.grasp import ferrari_canny
 from dexbench.metrics.grasp_hold import (
+    HOLD_DRIFT,
+    HOLD_SECONDS,
+    LIFT_THRESHOLD,
     NO_SUPPORT,
     grasp_hold_metrics,
     hold_success,
@@ -33,11 +38,23 @@ from dexbench.metrics.grasp_hold import (
     wrench_residual,
 )
 from dexbench.references.segments import append_object_motion, lift_frame, moves
-from dexbench.tasks.family import EpisodeRecord, Family
+from dexbench.tasks.family import EpisodeRecord, Family, FamilyHooks
 
 LIFT_TO = 0.10  # m above the start, *choice*
 LIFT_FRAMES = 20
 HOLD_FRAMES = 88  # 2.2 s at 40 Hz: the 2 s window plus a margin
+
+
+@dataclass(frozen=True)
+class GraspConfig:
+    """The constants that define a Grasp task (hashed into its fingerprint)."""
+
+    lift_to_m: float = LIFT_TO
+    frames: tuple[int, int] = (LIFT_FRAMES, HOLD_FRAMES)
+    lift_threshold_m: float = LIFT_THRESHOLD
+    hold_s: float = HOLD_SECONDS
+    hold_drift_m: float = HOLD_DRIFT
+    wrench: str = "hand contacts only, capped at 1 (no support)"
 
 
 def grasp_reference(base, objects, hand):
@@ -123,6 +140,13 @@ def grasp_final_metrics(env) -> dict[str, float]:
     }
 
 
+class GraspHooks(FamilyHooks):
+    """Grasp quality from the live simulation at the episode's end (`grasp_final_metrics`)."""
+
+    def final_metrics(self) -> dict[str, float]:
+        return grasp_final_metrics(self.env)
+
+
 GRASP = Family(
     name="Grasp",
     goal_text="grasp the object, lift it at least 5 cm and hold it for 2 s under gravity",
@@ -132,7 +156,8 @@ GRASP = Family(
     metrics=grasp_episode_metrics,
     success_key="grasp_success",
     make_reference=grasp_reference,
-    final_metrics=grasp_final_metrics,
+    hooks=GraspHooks,
+    config=GraspConfig(),
     step_success=grasp_step_success,
     records_penetration=True,
 )

@@ -13,13 +13,20 @@ frames' finite difference, no failure so far).
 from __future__ import annotations
 
 import functools
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from dexbench.metrics.place_inside import Container, container_from_mesh, inside, place_inside_metrics
+from dexbench.metrics.place_inside import (
+    INNER_RADIUS_FRACTION,
+    REST_SPEED,
+    Container,
+    container_from_mesh,
+    inside,
+    place_inside_metrics,
+)
 from dexbench.references.segments import append_object_motion, lift_frame, moves
-from dexbench.tasks.family import EpisodeRecord, Family
+from dexbench.tasks.family import EpisodeRecord, Family, FamilyHooks
 
 CONTAINER = "bowl"
 CONTAINER_OFFSET = (0.22, 0.05)  # m, bowl xy relative to the object's start, *choice*
@@ -77,9 +84,30 @@ def place_inside_episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
                                 failed=rec.failed)
 
 
-def _step_info(env) -> dict:
-    bowl = container_volume(str(env.task.objects[1].visual_mesh))
-    return {"inside": inside(env._opos[0], env._opos[1], env._oquat[1], bowl)}
+@dataclass(frozen=True)
+class PlaceInsideConfig:
+    """The constants that define a PlaceInside task (hashed into its fingerprint)."""
+
+    container: str = CONTAINER
+    container_offset_m: tuple[float, float] = CONTAINER_OFFSET
+    rim_margin_m: float = RIM_MARGIN
+    carry_height_m: float = CARRY_HEIGHT
+    frames: tuple[int, int, int] = (CARRY, LOWER, HOLD)
+    horizon: int = HORIZON
+    rest_speed_m_s: float = REST_SPEED
+    inner_radius_fraction: float = INNER_RADIUS_FRACTION
+
+
+class PlaceInsideHooks(FamilyHooks):
+    """``info["inside"]``: the object's centre is inside the container volume now."""
+
+    def __init__(self, env) -> None:
+        super().__init__(env)
+        self.bowl = container_volume(str(env.task.objects[1].visual_mesh))
+
+    def step_info(self, state) -> dict:
+        pos, quat = state.objects_pos, state.objects_quat
+        return {"inside": inside(pos[0], pos[1], quat[1], self.bowl)}
 
 
 PLACE_INSIDE = Family(
@@ -91,5 +119,6 @@ PLACE_INSIDE = Family(
     success_key="place_success",
     min_manipulation_steps=HORIZON,
     make_reference=place_inside_reference,
-    step_info=_step_info,
+    hooks=PlaceInsideHooks,
+    config=PlaceInsideConfig(),
 )

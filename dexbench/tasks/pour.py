@@ -12,13 +12,14 @@ the success test on the current frame (the final reference tilt, no failure so f
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
-from dexbench.metrics.pour import pour_metrics, tilt_deg
+from dexbench.metrics.pour import POUR_POS_TOL, POUR_TILT_TOL_DEG, pour_metrics, tilt_deg
 from dexbench.metrics.track import quat_mul as _quat_mul
 from dexbench.references.segments import append_object_motion, axis_angle_quat, lift_frame, moves
-from dexbench.tasks.family import EpisodeRecord, Family
+from dexbench.tasks.family import EpisodeRecord, Family, FamilyHooks
 
 TARGET_OFFSET = (0.20, 0.05)  # m, target xy relative to the object's start, *choice*
 POUR_HEIGHT = 0.22  # m, container origin above the table at the target, *choice*
@@ -38,6 +39,26 @@ def pour_reference(base, objects, hand):
     return append_object_motion(base, cut, pos, quat, "pour: carry and tilt")
 
 
+@dataclass(frozen=True)
+class PourConfig:
+    """The constants that define a Pour task (hashed into its fingerprint)."""
+
+    target_offset_m: tuple[float, float] = TARGET_OFFSET
+    pour_height_m: float = POUR_HEIGHT
+    pour_tilt_rad: float = POUR_TILT
+    frames: tuple[int, int, int] = (CARRY, TILT, HOLD)
+    horizon: int = HORIZON
+    success_pos_tol_m: float = POUR_POS_TOL
+    success_tilt_tol_deg: float = POUR_TILT_TOL_DEG
+
+
+class PourHooks(FamilyHooks):
+    """``info["tilt_deg"]``: the container's tilt now (body z vs world z, degrees)."""
+
+    def step_info(self, state) -> dict:
+        return {"tilt_deg": float(tilt_deg(state.object_quat))}
+
+
 def pour_episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
     return pour_metrics(rec.object_pos[:, 0], rec.object_quat[:, 0], rec.goal[0],
                         float(tilt_deg(rec.final_goal_quat()[0])), failed=rec.failed)
@@ -53,5 +74,6 @@ POUR = Family(
     success_key="pour_success",
     min_manipulation_steps=HORIZON,
     make_reference=pour_reference,
-    step_info=lambda env: {"tilt_deg": float(tilt_deg(env._oquat[0]))},
+    hooks=PourHooks,
+    config=PourConfig(),
 )

@@ -46,15 +46,38 @@ Default reward: ``position``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from dexbench.metrics.relocate import relocate_metrics, relocate_success_now
+from dexbench.metrics.relocate import (
+    SR3_THRESHOLD,
+    SR10_THRESHOLD,
+    SR_H_THRESHOLD,
+    SR_O_THRESHOLD,
+    relocate_metrics,
+    relocate_success_now,
+)
 from dexbench.references.reference import Reference
 from dexbench.tasks.family import EpisodeRecord, Family
 
 MIN_MANIPULATION_STEPS = 60
 RISE = 0.10  # m: ViViDex's relocate cut
 HOLD_STEPS = 10  # control steps (0.25 s) the horizon holds the cut frame, *choice*
+
+
+@dataclass(frozen=True)
+class RelocateConfig:
+    """The constants that define a Relocate task (hashed into its fingerprint)."""
+
+    rise_m: float = RISE
+    hold_steps: int = HOLD_STEPS
+    min_manipulation_steps: int = MIN_MANIPULATION_STEPS
+    sr10_m: float = SR10_THRESHOLD
+    sr3_m: float = SR3_THRESHOLD
+    sr_o_m: float = SR_O_THRESHOLD
+    sr_h_m: float = SR_H_THRESHOLD
+    contact: str = "thumb + one other finger at the last frame"
 
 
 def rise_frame(ref: Reference, height: float = RISE) -> int | None:
@@ -119,9 +142,10 @@ def cut_text(ref: Reference) -> str:
 
 def relocate_episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
     """SPEC §6 relocate metrics of an episode (full horizon) plus the object's peak lift (cm)."""
+    tips = rec.layout.tips
     out = relocate_metrics(
-        rec.object_pos[:, 0], rec.ref_object_pos[:, 0], rec.keypoints[:, 1:],
-        rec.ref_keypoints[:, 1:], rec.manipulation(), rec.goal[0], rec.finger_contact[-1],
+        rec.object_pos[:, 0], rec.ref_object_pos[:, 0], rec.keypoints[:, tips],
+        rec.ref_keypoints[:, tips], rec.manipulation(), rec.goal[0], rec.finger_contact[-1],
         rec.failed,
     )
     out["max_lift_cm"] = float(100.0 * (rec.object_pos[:, 0, 2].max() - rec.start_object_pos[0, 2]))
@@ -147,4 +171,5 @@ RELOCATE = Family(
     min_manipulation_steps=MIN_MANIPULATION_STEPS,
     cut_reference=relocate_cut,
     step_success=relocate_step_success,
+    config=RelocateConfig(),
 )

@@ -12,15 +12,39 @@ means over the frames so far. Horizon: the reference length. Default reward: ``t
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from dexbench.metrics.track import track_errors, track_gate, track_metrics
-from dexbench.tasks.family import EpisodeRecord, Family
+from dexbench.metrics.track import (
+    ADD_NUM_SAMPLES,
+    ADD_THRESHOLDS,
+    E_FT_THRESHOLD,
+    E_R_THRESHOLD_DEG,
+    E_T_THRESHOLD,
+    rotation_errors_deg,
+    track_errors,
+    track_gate,
+    track_metrics,
+)
+from dexbench.tasks.family import EpisodeRecord, Family, FamilyHooks, hand_reference_frozen
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """The constants that define a Track task (hashed into its fingerprint): ManipTrans' gate."""
+
+    e_r_deg: float = E_R_THRESHOLD_DEG
+    e_t_m: float = E_T_THRESHOLD
+    e_ft_m: float = E_FT_THRESHOLD
+    add_samples: int = ADD_NUM_SAMPLES
+    add_thresholds_m: tuple[float, ...] = tuple(float(t) for t in ADD_THRESHOLDS)
+    frozen_hand_gate: str = "object errors only (TCDM/GRAB pregrasp-only hand references)"
 
 
 def _tips(rec: EpisodeRecord) -> tuple[np.ndarray, np.ndarray]:
-    wrists = _wrists(rec.keypoints.shape[1], rec.n_hands)
-    return np.delete(rec.keypoints, wrists, axis=1), np.delete(rec.ref_keypoints, wrists, axis=1)
+    tips = rec.layout.tips
+    return rec.keypoints[:, tips], rec.ref_keypoints[:, tips]
 
 
 def track_episode_metrics(rec: EpisodeRecord, n_objects: int = 1) -> dict[str, float]:
@@ -47,9 +71,32 @@ def track_step_success(rec: EpisodeRecord, n_objects: int = 1) -> bool:
     return track_gate(errors, rec.failed, gate_fingertips=not rec.hand_reference_frozen)
 
 
-def _wrists(m: int, n_hands: int) -> list[int]:
-    """Indices of the wrist keypoints of ``n_hands`` hands stacked in ``m`` keypoints."""
-    return [h * (m // n_hands) for h in range(n_hands)]
+class TrackHooks(FamilyHooks):
+    """``info["is_success"]`` in O(1) per step: running sums of the per-frame errors, the gate
+    on their means (`track_step_success` on the record so far, up to float summation order).
+    ``all_objects``: gate every object (Bimanual), else the first."""
+
+    all_objects = False
+
+    def __init__(self, env) -> None:
+        super().__init__(env)
+        self._n_objects = len(env.task.objects) if self.all_objects else 1
+        self._gate_tips = not hand_reference_frozen(env.reference)
+        self._sums, self._frames = np.zeros(3), 0
+
+    def success(self, state) -> bool:
+        if state.step == 0:
+            self._sums[:], self._frames = 0.0, 0
+        k, tips = slice(0, self._n_objects), state.keypoint_layout().tips
+        dx = state.objects_pos[k] - state.ref_objects_pos[k]
+        dt = state.keypoints[tips] - state.ref_keypoints[tips]
+        self._sums += (rotation_errors_deg(state.objects_quat[k], state.ref_objects_quat[k]).mean(),
+                       np.sqrt((dx * dx).sum(-1)).mean(), np.sqrt((dt * dt).sum(-1)).mean())
+        self._frames += 1
+        e_r, e_t, e_ft = self._sums / self._frames
+        errors = {"E_r_deg": e_r, "E_t_cm": 100.0 * e_t, "E_j_cm": float("nan"),
+                  "E_ft_cm": 100.0 * e_ft}
+        return track_gate(errors, gate_fingertips=self._gate_tips)
 
 
 TRACK = Family(
@@ -63,4 +110,6 @@ TRACK = Family(
     metrics=track_episode_metrics,
     success_key="track_success",
     step_success=track_step_success,
+    hooks=TrackHooks,
+    config=TrackConfig(),
 )

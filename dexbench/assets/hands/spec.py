@@ -23,9 +23,8 @@ from pathlib import Path
 import mujoco
 
 from dexbench.errors import AssetError
+from dexbench.metrics.layout import LINK_GROUPS, KeypointLayout
 
-#: Link groups used for contact bookkeeping, in keypoint order after the palm.
-LINK_GROUPS = ("palm", "thumb", "index", "middle", "ring", "little")
 #: MANO joint index of the wrist and of each fingertip (thumb, index, middle, ring, little).
 MANO_WRIST = 0
 MANO_TIPS = (4, 8, 12, 16, 20)
@@ -109,6 +108,18 @@ class HandSpec:
             tips = [MANO_TIPS.index(i) for i in kp.mano if i in MANO_TIPS]
             names.append("+".join(LINK_GROUPS[1 + t] for t in tips))
         return tuple(names)
+
+    def keypoint_layout(self) -> KeypointLayout:
+        """Which keypoint is which (`dexbench.metrics.layout`): the hands in ``parts`` order
+        (one block each, wrist first), each fingertip's link group from its first MANO joint."""
+        n_hands = max(1, len(self.parts))
+        groups = tuple(1 + MANO_TIPS.index(kp.mano[0]) if kp.mano and kp.mano[0] in MANO_TIPS
+                       else 0 for kp in self.keypoints)
+        per = len(groups) // n_hands
+        layout = KeypointLayout.stacked(len(groups), n_hands, groups[:per])
+        if layout.group != groups:
+            raise AssetError(f"hand {self.name!r}: its hands' keypoints differ in layout")
+        return layout
 
     def link_group(self, body: str) -> int:
         """Link group of a body (-1 when it belongs to no finger or palm)."""
