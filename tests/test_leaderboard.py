@@ -136,6 +136,39 @@ def test_ranking_and_privileged_badge(board):
         (board.root / "README.md").read_text()
 
 
+def test_a_privileged_entry_may_run_the_first_seeds_only(board, monkeypatch):
+    """An oracle may run the suite's first `PRIVILEGED_MIN_EPISODES` (here 1) seeds per task;
+    its row says so. The same run as a state policy is rejected."""
+    import dexbench.leaderboard.validate as validate
+    from dexbench.evaluation import summarise
+
+    monkeypatch.setattr(validate, "PRIVILEGED_MIN_EPISODES", 1)
+
+    def first_seed(d):
+        d["episodes"] = [e for e in d["episodes"] if e["seed"] == 0]
+        d["config"]["episodes"] = 1
+        d["summary"] = json.loads(json.dumps(summarise(d["episodes"])).replace("NaN", "null"))
+
+    board.add("oracle", first_seed, meta={**META, "name": "oracle", "policy_type": "privileged"})
+    result = build(board.root)
+    assert result.ok, result.rejected
+    (oracle,) = [s for s in result.accepted if s.entry == "oracle"]
+    assert oracle.episodes_per_task == 1 and len(oracle.episodes) == 2
+    assert "oracle](https://example.org/zero) *(first 1 seeds per task)*" in \
+        (board.root / "README.md").read_text()
+    assert ">1 seeds</span>" in (board.root / "index.html").read_text()
+    monkeypatch.setattr(validate, "PRIVILEGED_MIN_EPISODES", 2)
+    assert "(a privileged entry: at least its first 2)" in _rejection(board.root)
+
+
+def test_fewer_seeds_are_rejected_for_a_state_policy(board, monkeypatch):
+    import dexbench.leaderboard.validate as validate
+
+    monkeypatch.setattr(validate, "PRIVILEGED_MIN_EPISODES", 1)
+    board.add("short", lambda d: d["config"].__setitem__("episodes", 1))
+    assert _rejection(board.root).startswith("the run has 1 episode(s) per task from seed 0")
+
+
 def test_tables_without_matplotlib(board, monkeypatch):
     import dexbench.leaderboard.plots as plots
 

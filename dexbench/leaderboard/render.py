@@ -200,6 +200,8 @@ def _md_cells(b: SuiteBoard, rank: int, s: Submission, cols: Sequence[tuple[str,
     if s.entry in b.differs:
         n = len(b.differs[s.entry])
         name += f" ⚠ *fingerprint differs ({n} task{'s' if n != 1 else ''})*"
+    if s.episodes_per_task and s.episodes_per_task < b.episodes:
+        name += f" *(first {s.episodes_per_task} seeds per task)*"
     kind = "**privileged**" if s.privileged else s.meta["policy_type"]
     overall = s.summary["overall"]
     return [str(rank), name, kind, _with_ci(s), *(_num(overall.get(k)) for k, _ in cols),
@@ -273,12 +275,15 @@ def _td(text: str, sort: Any, cls: str = "") -> str:
     return f'<td{klass} data-sort="{html.escape(sort_text)}">{text}</td>'
 
 
-def _entry_cell(s: Submission, differs: Sequence[str] = ()) -> str:
+def _entry_cell(s: Submission, differs: Sequence[str] = (), suite_episodes: int = 0) -> str:
     name = html.escape(s.name)
     if s.meta["url"]:
         name = f'<a href="{html.escape(s.meta["url"])}">{name}</a>'
     badge = '<span class="badge" title="uses privileged information">privileged</span>' \
         if s.privileged else ""
+    if s.episodes_per_task and s.episodes_per_task < suite_episodes:
+        badge += (f'<span class="badge" title="the suite\'s first {s.episodes_per_task} seeds '
+                  f'per task">{s.episodes_per_task} seeds</span>')
     if differs:
         badge += (f'<span class="badge warn" title="{html.escape(_differs_text(differs))}">'
                   "fingerprint differs</span>")
@@ -299,7 +304,7 @@ def _board_html(b: SuiteBoard) -> str:
     for rank, s in b.entries:
         overall = s.summary["overall"]
         cells = [_td(str(rank), rank),
-                 _td(_entry_cell(s, b.differs.get(s.entry, ())), s.name.lower(), "text"),
+                 _td(_entry_cell(s, b.differs.get(s.entry, ()), b.episodes), s.name.lower(), "text"),
                  _td(html.escape(s.meta["policy_type"]), s.meta["policy_type"], "text"),
                  _td(html.escape(_with_ci(s)), overall["success"])]
         for fam in fams:

@@ -14,7 +14,9 @@ MuJoCo is not imported):
 - the metadata (required keys, types, no unknown keys, a known policy type);
 - the suite: the run names this folder's suite (the whole suite, not a split), and its version is
   the checked-in manifest's (``dexbench/suites/<suite>.json``); the run used the suite's tasks,
-  seed and episodes per task, and no env option that changes the task; the reference oracle's
+  seed and episodes per task (a ``privileged`` entry may run only the suite's first
+  `PRIVILEGED_MIN_EPISODES` or more seeds per task: an expensive oracle; its row says so), and
+  no env option that changes the task; the reference oracle's
   ``teleport_object`` and the built-in oracles (`PRIVILEGED_POLICIES`) need ``policy_type:
   privileged``;
 - the episodes: well-formed records, exactly one per (task, seed) the suite asks for — none
@@ -49,6 +51,9 @@ from dexbench.evaluation.provenance import tasks_info
 from dexbench.evaluation.summary import summarise
 
 POLICY_TYPES = ("state", "vision", "privileged")
+#: A privileged entry (an expensive oracle) may run only the suite's first this many or more
+#: seeds per task (issue 13: the oracle over 3 seeds per task, the others over the suite's 10).
+PRIVILEGED_MIN_EPISODES = 3
 META_REQUIRED = ("name", "authors", "policy_type")
 META_OPTIONAL = ("url", "description")
 #: Env options that leave the task as the suite defines it (the reward does not enter the metrics).
@@ -84,6 +89,7 @@ class Submission:
     summary: dict[str, Any]
     suite_version: int = 0
     tasks: tuple[str, ...] = field(default_factory=tuple)
+    episodes_per_task: int = 0  # the suite's, or fewer (a privileged entry)
 
     @property
     def name(self) -> str:
@@ -132,16 +138,17 @@ def _load(path: Path) -> Submission:
     if not isinstance(config.get("provenance"), dict):
         raise Rejected(NO_PROVENANCE)
     _check_provenance_fields(config["provenance"])
-    suite = _check_suite(config, suite_name)
+    suite = _check_suite(config, suite_name, meta["policy_type"])
     _check_privileged(config, meta["policy_type"], suite)
-    episodes = _check_episodes(data.get("episodes"), suite)
+    per_task = int(config["episodes"])
+    episodes = _check_episodes(data.get("episodes"), suite, per_task)
     _check_task_provenance(config["provenance"], episodes, suite.tasks)
     stored = data.get("summary")
     if not isinstance(stored, dict):
         raise Rejected(f"{RESULTS_FILE} has no summary")
     summary = _check_summary(stored, episodes)
     return Submission(suite_name, entry, path, meta, config, episodes, summary,
-                      suite_version=suite.version, tasks=suite.tasks)
+                      suite_version=suite.version, tasks=suite.tasks, episodes_per_task=per_task)
 
 
 # ---------------------------------------------------------------- files
@@ -205,7 +212,7 @@ def check_meta(raw: Any) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------- suite and config
-def _check_suite(config: dict[str, Any], suite_name: str) -> Any:
+def _check_suite(config: dict[str, Any], suite_name: str, policy_type: str = "state") -> Any:
     from dexbench.suites import load_suite, suite_names
 
     run_suite = config.get("suite")
@@ -230,10 +237,15 @@ def _check_suite(config: dict[str, Any], suite_name: str) -> Any:
         raise Rejected(f"the run's tasks are not suite {suite_name} v{suite.version}'s: "
                        f"{len(missing)} missing, {len(extra)} extra "
                        f"(e.g. {(missing or extra or ['?'])[0]})")
-    if config.get("seed") != suite.seed or config.get("episodes") != suite.episodes:
-        raise Rejected(f"the run has {config.get('episodes')} episode(s) per task from seed "
+    episodes = config.get("episodes")
+    fewer = (policy_type == "privileged" and isinstance(episodes, int)
+             and not isinstance(episodes, bool)
+             and PRIVILEGED_MIN_EPISODES <= episodes <= suite.episodes)
+    if config.get("seed") != suite.seed or (episodes != suite.episodes and not fewer):
+        raise Rejected(f"the run has {episodes} episode(s) per task from seed "
                        f"{config.get('seed')}; suite {suite_name} v{suite.version} asks for "
-                       f"{suite.episodes} from seed {suite.seed}")
+                       f"{suite.episodes} from seed {suite.seed} (a privileged entry: at least "
+                       f"its first {PRIVILEGED_MIN_EPISODES})")
     return suite
 
 
@@ -264,11 +276,13 @@ def _number(value: Any) -> bool:
     return value is None or (isinstance(value, (int, float)) and not isinstance(value, bool))
 
 
-def _check_episodes(raw: Any, suite: Any) -> list[dict[str, Any]]:
-    """The records in canonical (suite task, seed) order, metrics with null read as NaN."""
+def _check_episodes(raw: Any, suite: Any, per_task: int | None = None) -> list[dict[str, Any]]:
+    """The records in canonical (suite task, seed) order, metrics with null read as NaN;
+    ``per_task`` episodes (seeds) per task, the suite's by default."""
     if not isinstance(raw, list):
         raise Rejected(f"{RESULTS_FILE} has no episode records")
-    expected = [(t, suite.seed + i) for t in suite.tasks for i in range(suite.episodes)]
+    per_task = suite.episodes if per_task is None else per_task
+    expected = [(t, suite.seed + i) for t in suite.tasks for i in range(per_task)]
     wanted = set(expected)
     by_key: dict[tuple[str, int], dict[str, Any]] = {}
     for i, rec in enumerate(raw):
