@@ -223,7 +223,8 @@ def test_wrong_suite_version_is_rejected(board):
     (lambda d: d["config"]["suite"].__setitem__("name", "tiny:some_split"),
      "the run is the split tiny:some_split: the leaderboard takes whole suites"),
     (lambda d: d["config"].__setitem__("seed", 5),
-     "the run has 2 episode(s) per task from seed 5; suite tiny v1 asks for 2 from seed 0"),
+     "the run has 2 episode(s) per task from seed 5; suite tiny v1 asks for 2 from seed 0 "
+     "(a privileged entry: at least its first 3)"),
     (lambda d: d["config"]["tasks"].pop(),
      "the run's tasks are not suite tiny v1's: 1 missing, 0 extra (e.g. DexBench/Track-mustard-v1)"),
     (lambda d: d["config"].__setitem__("env_kwargs", {"augment": True}),

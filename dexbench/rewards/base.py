@@ -106,10 +106,10 @@ class RewardModule:
     name: str = ""
     needs: frozenset = frozenset()
 
-    def reset(self, ctx: StepContext) -> None:  # noqa: B027 - optional hook
+    def reset(self, ctx: StepState) -> None:  # noqa: B027 - optional hook
         """Called at the start of an episode with the initial context."""
 
-    def __call__(self, ctx: StepContext) -> tuple[float, dict[str, float]]:
+    def __call__(self, ctx: StepState) -> tuple[float, dict[str, float]]:
         raise NotImplementedError
 
 

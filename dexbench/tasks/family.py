@@ -98,6 +98,13 @@ def off_track(state: Any, distance: float, n_objects: int = 1) -> np.ndarray | b
     """SPEC §4's failure rule: after the pre-grasp phase, one of the first ``n_objects`` objects
     is more than ``distance`` (m) from its reference. Works on one `StepState` or a batch (leading
     axes on every field); returns a bool, or a (B,) bool array."""
+    if np.ndim(state.pregrasp) == 0:  # one state: plain arithmetic beats array calls (~1 µs)
+        if state.pregrasp:
+            return False
+        for dx in state.objects_pos[:n_objects] - state.ref_objects_pos[:n_objects]:
+            if float(dx @ dx) > distance * distance:
+                return True
+        return False
     pos = np.asarray(state.objects_pos)[..., :n_objects, :]
     ref = np.asarray(state.ref_objects_pos)[..., :n_objects, :]
     far = (((pos - ref) ** 2).sum(axis=-1) > distance * distance).any(axis=-1)
@@ -125,6 +132,7 @@ class FamilyHooks:
     def __init__(self, env: Any) -> None:
         self.env = env
         self.failure_distance = FAILURE_DISTANCE
+        self._tracked = min(env.family.tracked_objects, len(env.task.objects))
 
     def init_episode(self, rng: np.random.Generator, options: Mapping[str, Any] | None) -> dict:
         """Draw this episode's own parameters with the env's seeded generator (recorded in
@@ -150,8 +158,7 @@ class FamilyHooks:
     def failure(self, state: Any) -> str | None:
         """Why the episode fails at this step, or None: the off-track rule (`off_track`, SPEC §4)
         on the family's tracked objects (reason ``off_track``)."""
-        n = min(self.env.family.tracked_objects, len(self.env.task.objects))
-        return "off_track" if off_track(state, self.failure_distance, n) else None
+        return "off_track" if off_track(state, self.failure_distance, self._tracked) else None
 
     def step_info(self, state: Any) -> dict[str, Any]:
         """Per-step diagnostics merged into ``info``."""

@@ -7,9 +7,13 @@ Inputs, each hashed in a fixed order (sha256):
 2. the reference arrays (`Reference.to_arrays`): names, shapes, dtypes and values, floats at
    float32 precision (*choice*: a derived reference computed on another CPU may differ in its last
    bits of float64; that is not a different task);
-3. the task config: id, family, hand (name and version), object mesh kind, horizon and the env
-   options that change an episode (reward spec, action mode, start mode and the start
-   distribution's version, `dexbench.tasks.starts`).
+3. the task config: id, family, hand (name and version), object mesh kind, horizon, the family's
+   config (`Family.config_dict`: its thresholds, windows and constants) and the env options that
+   change an episode (reward spec, action mode, start mode and the start distribution's version,
+   `dexbench.tasks.starts`).
+
+``FINGERPRINT_VERSION`` is the recipe's version: changing what is hashed changes every fingerprint
+without changing any task (docs/VERSIONING.md).
 
 Two runs whose fingerprints differ ran different tasks; results are then not compared.
 """
@@ -30,7 +34,7 @@ import numpy as np
 from dexbench.assets.cache import sha256_file
 from dexbench.references.reference import Reference
 
-FINGERPRINT_VERSION = 1
+FINGERPRINT_VERSION = 2  # 2: the family config (`Family.config_dict`) is hashed too
 _FILE_ATTR = re.compile(r'\bfile="([^"]*)"')
 _DIR_ATTR = re.compile(r'\s(?:meshdir|texturedir|assetdir)="[^"]*"')
 
