@@ -21,6 +21,7 @@ exit status:
        count is printed to stderr
   2    usage error (bad arguments, unknown task ids, bad policy or reward spec)
   130  interrupted (Ctrl-C)
+  143  terminated (SIGTERM); like Ctrl-C, the episodes finished so far are in the store
 """
 #: `dexbench evaluate`'s exit status when some episodes failed (EVALUATE_EPILOG).
 EXIT_FAILED_EPISODES = 3
@@ -84,7 +85,7 @@ def _parser() -> argparse.ArgumentParser:
                          "oracle (privileged MPPI), package.module:attr or file.py:attr")
     ev.add_argument("--episodes", type=_positive_int, default=None, metavar="N",
                     help="episodes per task (default: the suite's, else 1)")
-    ev.add_argument("--seed", type=int, default=None, metavar="S",
+    ev.add_argument("--seed", type=_seed, default=None, metavar="S",
                     help="episode i uses seed S + i (default: the suite's, else 0)")
     ev.add_argument("--json", metavar="OUT", help="write the full report here")
     ev.add_argument("--reward", metavar="R", help="reward spec (default: the family's)")
@@ -158,6 +159,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"{value} < 1: run at least one episode")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} < 0: seeds are integers >= 0")
     return value
 
 
@@ -601,6 +612,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from dexbench.errors import DexBenchError
 
+    _terminate_like_interrupt()
     try:
         return COMMANDS[args.command](args)
     except DexBenchError as exc:
@@ -614,9 +626,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (OSError, ValueError, ImportError) as exc:
         print(f"dexbench: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
+    except _Terminated:
+        print("dexbench: terminated (SIGTERM)", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("dexbench: interrupted", file=sys.stderr)
         return 130
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that cleanup runs as for Ctrl-C."""
+
+
+def _terminate_like_interrupt() -> None:
+    """Turn SIGTERM into `_Terminated`: the store is checkpointed and closed and the workers are
+    stopped on the way out (Python's default SIGTERM action skips all cleanup)."""
+    import signal
+    import threading
+
+    def handler(signum: int, frame: Any) -> None:
+        raise _Terminated
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, handler)
 
 
 if __name__ == "__main__":

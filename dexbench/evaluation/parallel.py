@@ -36,6 +36,7 @@ from __future__ import annotations
 import heapq
 import os
 import queue
+import threading
 import time
 import traceback
 from collections.abc import Iterator, Sequence
@@ -58,6 +59,9 @@ MAX_RESTARTS = 4
 STEP_MARGIN_S = 0.1
 EPISODE_MARGIN_S = 60.0
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+#: A worker checks this often (s) whether its parent is still alive, and exits if not.
+PARENT_POLL_S = 0.5
+EXIT_ORPHANED = 75  # a worker's exit status when it ended because its parent died
 
 
 class WorkerError(DexBenchError):
@@ -186,6 +190,7 @@ def _worker_main(wid: int, policy_spec: str, env_kwargs: dict[str, Any],
                  step_timeout_s: float | None, jobs: Any, results: Any) -> None:
     """A worker process: chunks from ``jobs`` until a None, messages to ``results``."""
     runner: EpisodeRunner | None = None
+    _exit_with_parent()
     try:
         runner = EpisodeRunner(policy_spec, env_kwargs, step_timeout_s)
         results.put(("ready", wid))
@@ -208,6 +213,19 @@ def _worker_main(wid: int, policy_spec: str, env_kwargs: dict[str, Any],
         results.put(("exit", wid))
         results.close()
         results.join_thread()
+
+
+def _exit_with_parent(poll_s: float = PARENT_POLL_S) -> None:
+    """End this worker at once when the evaluator that started it dies (SIGKILL or SIGTERM of
+    the parent reparents the worker): a daemon thread polls the parent pid every ``poll_s``."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os._exit(EXIT_ORPHANED)
+
+    threading.Thread(target=watch, name="dexbench-parent-watch", daemon=True).start()
 
 
 @contextmanager

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 import shutil
 import signal
 import sys
@@ -484,6 +485,8 @@ def evaluate(
 
     if episodes < 1:
         raise ValueError(f"episodes={episodes}: run at least 1 episode")
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise ValueError(f"seed={seed!r}: seeds are integers >= 0")
     if int(workers) < 1:
         raise ValueError(f"workers={workers}: use at least 1 worker")
     if int(workers) > 1 and policy_spec.strip().startswith("tcp://"):

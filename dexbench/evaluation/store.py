@@ -157,6 +157,10 @@ def task_version(task_id: str) -> int:
     return parse_task_id(task_id).version
 
 
+def _first_line(exc: BaseException) -> str:
+    return (str(exc).splitlines() or [type(exc).__name__])[0]
+
+
 def _utc_now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
@@ -167,6 +171,32 @@ class ResultsStore:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
+        self._lock: Any = None
+        try:
+            self._open()
+        except sqlite3.Error as exc:
+            raise StoreError(f"{self.path}: {_first_line(exc)} (a damaged or foreign SQLite "
+                             "file: pass a new --store path)") from None
+
+    def _lock_for_writing(self) -> None:
+        """One writer per store: a second run fails at once with one line instead of racing the
+        first for the same (task, seed) rows (an advisory lock on ``<store>.lock``)."""
+        if self._lock is not None:
+            return
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX: SQLite's own locking only
+            return
+        handle = open(self.path.with_name(self.path.name + ".lock"), "a+")  # noqa: SIM115
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            raise StoreError(f"{self.path} is being written by another dexbench run: wait for it "
+                             "to finish or pass another --store") from None
+        self._lock = handle
+
+    def _open(self) -> None:
         if self.path.exists() and self.path.stat().st_size and not is_store(self.path):
             raise StoreError(f"{self.path} exists and is not a SQLite file: pass a new path or "
                              "an existing results store")
@@ -201,7 +231,17 @@ class ResultsStore:
 
     # -- lifecycle
     def close(self) -> None:
-        self._db.close()
+        """Checkpoint the write-ahead log into the main file (a copy of the ``.sqlite`` file
+        alone then holds every episode), release the writer lock and close."""
+        try:
+            self._db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+        except sqlite3.Error:
+            pass  # another connection is reading: its close checkpoints later
+        finally:
+            self._db.close()
+            if self._lock is not None:
+                self._lock.close()
+                self._lock = None
 
     def __enter__(self) -> ResultsStore:
         return self
@@ -223,6 +263,7 @@ class ResultsStore:
     def start_run(self, config: dict[str, Any], resume: bool = False) -> int:
         """A new run for ``config`` (keys `CONFIG_KEYS`); with ``resume``, the latest run with the
         same config when there is one."""
+        self._lock_for_writing()
         key = config_key(config)
         if resume:
             found = self.find_run(config)

@@ -14,11 +14,13 @@ Sources:
 from __future__ import annotations
 
 import json
+import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 from dexbench import paths
-from dexbench.errors import UnknownTaskError
+from dexbench.errors import DexBenchError, UnknownTaskError
 from dexbench.references.reference import Reference
 
 BUILTIN = "builtin"
@@ -27,6 +29,20 @@ CARRY_NAMES = ("builtin_far", "builtin_opposite")  # = synthetic.CARRY_VARIANTS 
 #: Sources whose references carry hand keypoints (human or Adroit) and so retarget to every hand.
 RETARGETABLE = ("builtin", "builtin_carry", "dexycb", "dexycb_raw")
 INDEX_FILE = "index.json"
+_ID_PART = re.compile(r"^[A-Za-z0-9_]+$")  # what an id part may be (`dexbench.task_id`)
+_SKIPPED: set[str] = set()
+
+
+class SkippedReferenceWarning(UserWarning):
+    """A data-root or imported file that cannot become a task: skipped, the others stay."""
+
+
+def skip(where: object, reason: str) -> None:
+    """Warn once (one line) that ``where`` is skipped for ``reason``; nothing else is lost."""
+    key = f"{where}: {reason}"
+    if key not in _SKIPPED:
+        _SKIPPED.add(key)
+        warnings.warn(f"DexBench skipped {where}: {reason}", SkippedReferenceWarning, stacklevel=3)
 
 
 @dataclass(frozen=True)
@@ -50,12 +66,18 @@ def discover(data_root: Path | None | str = "auto") -> list[ReferenceEntry]:
     out += [ReferenceEntry(info.short, name, BUILTIN_CARRY) for name in CARRY_NAMES
             for info in OBJECTS]
     for entry in vividex.discover(root):
-        out.append(ReferenceEntry(lookup(entry.object_name).short, vividex.reference_name(entry),
-                                  "dexycb", entry.path, entry.subject))
+        try:
+            short = lookup(entry.object_name).short
+        except DexBenchError:
+            skip(entry.path, f"unknown object {entry.object_name!r} (remove or rename the file)")
+            continue
+        out.append(ReferenceEntry(short, vividex.reference_name(entry), "dexycb", entry.path,
+                                  entry.subject))
     if root is not None:
         for entry in tcdm.discover_tcdm(root):
             if not entry.articulated:
                 out.append(ReferenceEntry(f"grab_{entry.object}", entry.motion, "tcdm", entry.path))
+    out = [e for e in out if _valid_parts(e)]
     seen = {(e.object, e.name) for e in out}
     for entry in _imported():
         if (entry.object, entry.name) not in seen:
@@ -64,16 +86,49 @@ def discover(data_root: Path | None | str = "auto") -> list[ReferenceEntry]:
     return out
 
 
+def _valid_parts(entry: ReferenceEntry) -> bool:
+    """Whether the entry's object and name can be parts of a task id; warns and skips if not."""
+    bad = [p for p in (entry.object, entry.name) if not _ID_PART.match(str(p))]
+    if bad:
+        skip(entry.path or entry.name, f"{bad[0]!r} cannot be part of a task id (letters, digits, _)")
+    return not bad
+
+
 def _imported() -> list[ReferenceEntry]:
     out = []
     for folder in paths.imported_dirs():
         for index in sorted(folder.glob(f"*/{INDEX_FILE}")):
-            try:
-                rows = json.loads(index.read_text())["references"]
-                out.extend(ReferenceEntry(r["object"], r["name"], r["source"], index.parent / r["file"])
-                           for r in rows)
-            except (OSError, ValueError, KeyError, TypeError):
-                continue  # a damaged index hides its references; `dexbench data import` rewrites it
+            out.extend(_index_entries(index))
+    return out
+
+
+def _index_entries(index: Path) -> list[ReferenceEntry]:
+    """The valid rows of one imported ``index.json``: object, name and source are id parts, the
+    file lies inside the index's folder. A damaged index or row is skipped with one warning
+    (`dexbench data import` rewrites it)."""
+    try:
+        rows = json.loads(index.read_text())["references"]
+        if not isinstance(rows, list):
+            raise TypeError("'references' is not a list")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        skip(index, f"unreadable index ({type(exc).__name__}); re-run `dexbench data import`")
+        return []
+    folder = index.parent.resolve()
+    out = []
+    for i, row in enumerate(rows):
+        try:
+            fields = [str(row[k]) for k in ("object", "name", "source", "file")]
+        except (KeyError, TypeError):
+            skip(index, f"row {i} lacks object/name/source/file")
+            continue
+        path = (index.parent / fields[3]).resolve()
+        if folder not in path.parents:
+            skip(index, f"row {i}: file {fields[3]!r} lies outside {folder}")
+            continue
+        if not all(_ID_PART.match(f) for f in fields[:3]):
+            skip(index, f"row {i}: object, name and source must be letters, digits and _")
+            continue
+        out.append(ReferenceEntry(fields[0], fields[1], fields[2], index.parent / fields[3]))
     return out
 
 

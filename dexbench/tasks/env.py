@@ -592,7 +592,13 @@ class DexEnv(gym.Env):
     def step(self, action):
         if self._done:
             raise RuntimeError(f"{self.task_id}: step() after the episode ended; call reset()")
-        a = np.asarray(action, dtype=np.float64)
+        a = np.asarray(action)
+        if a.dtype.kind not in "fiu":  # bool, complex, strings, objects: not an action
+            raise ActionError(
+                f"{self.task_id}: action has dtype {a.dtype}, expected real numbers: pass a float "
+                "array in [-1, 1] (env.action_space.sample() shows the form)"
+            )
+        a = a.astype(np.float64, copy=False)
         if a.shape != self.action_space.shape:
             raise ActionError(
                 f"{self.task_id}: action has shape {a.shape}, expected {self.action_space.shape}: "
