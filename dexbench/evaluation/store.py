@@ -336,6 +336,9 @@ class ResultsStore:
              None if wall is None else float(wall), record.get("terminated_reason"),
              record.get("error"), _json(record.get("metrics", {})), record.get("fingerprint"),
              record.get("object_mesh")))
+        # Copy the committed episode into the main file now (cheap: a few pages), so that even
+        # after a SIGKILL a copy of the ``.sqlite`` file alone holds every stored episode.
+        self._db.execute("PRAGMA wal_checkpoint(PASSIVE)")
 
     def add_episodes(self, run_id: int, records: Iterable[dict[str, Any]]) -> None:
         for rec in records:

@@ -79,7 +79,10 @@ def test_killing_the_parent_leaves_no_worker_alive(tmp_path, sig):
     while any(_alive(w) for w in workers) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not [w for w in workers if _alive(w)], "workers outlived their parent by 5 s"
-    assert _stored(store) >= 1  # the committed episodes are still there
+    assert _stored(store) >= 1  # the committed episodes are still there ...
+    copy = tmp_path / "copy.sqlite"  # ... and in the main file alone, even after a SIGKILL
+    copy.write_bytes(store.read_bytes())
+    assert _stored(copy) >= 1
     if sig == signal.SIGTERM:
         assert proc.returncode == 143 and "terminated (SIGTERM)" in proc.stderr.read()
         wal = store.with_name(store.name + "-wal")
