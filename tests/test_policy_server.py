@@ -30,8 +30,8 @@ from dexbench.policies.protocol import (
     task_info_from_wire,
     task_info_to_wire,
 )
-from dexbench.policies.remote import PolicyServerError, RemotePolicy
-from dexbench.policies.server import serve
+from dexbench.policies.remote import SERVER_ENV_KWARGS, PolicyServerError, RemotePolicy
+from dexbench.policies.server import PolicyServer, serve
 
 TASK = "DexBench/Relocate-mustard-v1"
 ROOT = Path(__file__).resolve().parent.parent
@@ -277,6 +277,28 @@ def test_slow_replies_time_out(server):
     assert "\n" not in ep["error"] and time.perf_counter() - t0 < 1.4 + 5
 
 
+def test_a_bad_reply_fails_its_episode():
+    class WrongShape:
+        def reset(self, task_info):
+            self.nu = task_info["action_space"].shape[0]
+
+        def act(self, obs):
+            return np.zeros(self.nu + 1, np.float32)
+
+    server = PolicyServer(WrongShape(), idle_timeout_s=30)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        result = evaluate([TASK], f"tcp://127.0.0.1:{server.port}?timeout=5", episodes=1, seed=0)
+    finally:
+        server.shutdown()
+        thread.join(5)
+    (ep,) = result["episodes"]
+    assert ep["terminated_reason"] == "policy_error" and ep["steps"] == 0
+    assert "PolicyServerProtocolError" in ep["error"] and f"127.0.0.1:{server.port}" in ep["error"]
+    assert "the action space" in ep["error"] and "\n" not in ep["error"]
+
+
 def test_closed_port_is_one_line():
     port = _free_port()
     policy = RemotePolicy(f"tcp://127.0.0.1:{port}", timeout_s=2.0)
@@ -338,6 +360,17 @@ def test_serve_in_thread_and_refusals():
         assert header["type"] == "error" and "protocol 99" in header["message"]
     thread.join(5)
     assert not thread.is_alive()
+
+
+def test_server_env_kwargs_are_environment_options():
+    import inspect
+
+    from dexbench.tasks.env import DexEnv
+    from dexbench.tasks.factory import make_env
+
+    names = set(inspect.signature(DexEnv.__init__).parameters) | set(
+        inspect.signature(make_env).parameters)
+    assert set(SERVER_ENV_KWARGS) <= names - {"self", "task", "task_id", "kwargs"}
 
 
 def test_server_cli_bad_spec():
