@@ -405,7 +405,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     if start not in (None, DEFAULT_START):  # a suite on another start than the tasks' default
         env_kwargs["start"] = start
-    if args.reward:
+    if args.reward is not None:  # "" is refused (an empty spec), not the default
         env_kwargs["reward"] = args.reward
     if args.action_mode:
         env_kwargs["action_mode"] = args.action_mode

@@ -28,3 +28,8 @@ class UnknownTaskError(DexBenchError):
 
 class ActionError(DexBenchError, ValueError):
     """An action has the wrong shape or non-finite values."""
+
+
+class EnvOptionError(DexBenchError, TypeError, ValueError):
+    """A keyword argument of ``gym.make`` / ``make_env`` has the wrong type or value (e.g.
+    ``teleport_object="no"``: a string where a bool is needed)."""

@@ -2,6 +2,8 @@
 
 Frames and units: positions in metres in the world frame (z up, table top z = 0), quaternions
 MuJoCo order (w, x, y, z), time in seconds, one frame per control step (``fps``, 40 Hz default).
+`Reference.validate` (which ``load`` runs) refuses non-finite values (NaN marks an unknown
+keypoint) and positions or keypoints beyond `MAX_COORD_M` (other units, or corrupt).
 
 On disk a reference is one ``.npz`` written without pickle: strings as numpy unicode arrays,
 ``meta`` as a JSON string, per-hand robot arrays as ``robot_qpos/<hand>``,
@@ -32,6 +34,9 @@ SUPPORTED_FORMAT_VERSIONS = (1,)
 DEFAULT_FPS = 40.0
 HAND_SIDES = ("right", "left")
 QUAT_NORM_TOL = 1e-3
+#: The largest |coordinate| (m) of a position or keypoint: a scene is a table top, so a
+#: reference beyond this is in other units or corrupt (positions x 1e30 would score E_o ~1e31 cm).
+MAX_COORD_M = 10.0
 N_HUMAN_KEYPOINTS = 21
 CONTACT_KEYS = ("frame", "object", "point", "normal")
 
@@ -187,6 +192,7 @@ class Reference:
                 frame = int(np.argwhere(bad)[0][0])
                 fail(name, f"has NaN/inf (first at frame {frame})",
                      "fill or trim the missing frames before import")
+        _check_bound("object_pos", pos, fail)
         norms = np.linalg.norm(quat, axis=-1)
         err = np.abs(norms - 1.0)
         if (err > QUAT_NORM_TOL).any():
@@ -209,6 +215,7 @@ class Reference:
                  "(use shape (T, 0, 21, 3) when there are no human hands)")
         if np.isinf(kp).any():
             fail("human_keypoints", "has inf", "use NaN for unknown keypoints")
+        _check_bound("human_keypoints", kp, fail)
 
         for hand, q in self.robot_qpos.items():
             fld = f"robot_qpos/{hand}"
@@ -230,6 +237,7 @@ class Reference:
                      "store palm + fingertip positions per frame")
             if np.isinf(kpr).any():
                 fail(fld, "has inf", "use NaN for unknown keypoints")
+            _check_bound(fld, kpr, fail)
         for hand, u in self.robot_ctrl.items():
             fld = f"robot_ctrl/{hand}"
             if not _HAND_NAME.match(hand):
@@ -298,6 +306,7 @@ class Reference:
         for key, arr in (("point", point), ("normal", normal)):
             if not np.isfinite(arr).all():
                 fail(f"contacts_{key}", "has NaN/inf", "drop those contacts")
+        _check_bound("contacts_point", point, fail)
 
     # ------------------------------------------------------------------ transforms
     def copy(self) -> Reference:
@@ -558,6 +567,18 @@ def read_npz(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     raise ReferenceFormatError(
         f"{path}: not a readable reference .npz ({cause}); re-import or re-download it"
     )
+
+
+def _check_bound(fld: str, arr: np.ndarray, fail: Any) -> None:
+    """``fail`` when a (non-NaN) coordinate of ``arr`` is beyond `MAX_COORD_M`."""
+    if arr.size == 0:
+        return
+    with np.errstate(invalid="ignore"):
+        far = np.abs(arr) > MAX_COORD_M  # NaN compares False: unknown keypoints pass
+    if far.any():
+        where = tuple(int(i) for i in np.argwhere(far)[0])
+        fail(fld, f"has a coordinate {float(arr[where]):.3g} m beyond +-{MAX_COORD_M:g} m (first at "
+             f"index {list(where)})", "store metres in the world frame (table top z = 0)")
 
 
 def _str_array(items: tuple[str, ...]) -> np.ndarray:

@@ -1,11 +1,13 @@
 """Reward spec strings: ``"position"``, ``"position+0.5*contact_force"``.
 
-Grammar: ``spec := term ('+' term)*``, ``term := [weight '*'] name``; weights are floats.
+Grammar: ``spec := term ('+' term)*``, ``term := [weight '*'] name``; weights are finite floats
+in [0, `MAX_WEIGHT`]; an empty spec is refused (``reward=None`` means the task's default).
 The composed value is Σ weight·module value; terms are reported as ``<name>/<term>``, weighted.
 """
 
 from __future__ import annotations
 
+import math
 import re
 
 from dexbench.errors import DexBenchError
@@ -25,24 +27,39 @@ def _load_modules() -> None:
         importlib.import_module(f"dexbench.rewards.{name}")
 
 
+#: The largest weight a term may have (a larger one overflows the reward to inf in a few steps).
+MAX_WEIGHT = 1e6
+
+
 def parse_reward_spec(spec: str) -> list[tuple[float, str]]:
-    """(weight, module name) pairs of a reward spec string."""
+    """(weight, module name) pairs of a reward spec string: non-empty, every module registered,
+    every weight finite and at most `MAX_WEIGHT` (`DexBenchError`, one line, otherwise)."""
+    if not isinstance(spec, str):
+        raise DexBenchError(f"reward spec {spec!r} is not a string ({type(spec).__name__}): give "
+                            "e.g. 'position+0.5*contact_force' (or None for the task's default)")
+    if not spec.strip():
+        raise DexBenchError(f"reward spec {spec!r} is empty: give e.g. 'position' or leave reward "
+                            "out (None) for the task's default")
     _load_modules()
-    parts = []
-    for raw in spec.split("+"):
-        match = _TERM.match(raw)
-        if not match:
-            raise DexBenchError(
-                f"bad reward spec {spec!r} at {raw.strip()!r}: write e.g. 'position+0.5*contact_force'"
-            )
-        weight = float(match.group(1)) if match.group(1) else 1.0
-        name = match.group(2)
-        if name not in REWARDS:
-            raise DexBenchError(
-                f"unknown reward module {name!r} in {spec!r}: choose from {', '.join(sorted(REWARDS))}"
-            )
-        parts.append((weight, name))
-    return parts
+    return [_parse_term(raw, spec) for raw in spec.split("+")]
+
+
+def _parse_term(raw: str, spec: str) -> tuple[float, str]:
+    match = _TERM.match(raw)
+    if not match:
+        raise DexBenchError(
+            f"bad reward spec {spec!r} at {raw.strip()!r}: write e.g. 'position+0.5*contact_force'"
+        )
+    weight = float(match.group(1)) if match.group(1) else 1.0
+    if not (math.isfinite(weight) and weight <= MAX_WEIGHT):
+        raise DexBenchError(f"reward spec {spec!r}: weight {match.group(1)} of {match.group(2)} is "
+                            f"not a finite number <= {MAX_WEIGHT:g}: use a smaller weight")
+    name = match.group(2)
+    if name not in REWARDS:
+        raise DexBenchError(
+            f"unknown reward module {name!r} in {spec!r}: choose from {', '.join(sorted(REWARDS))}"
+        )
+    return weight, name
 
 
 class ComposedReward(RewardModule):

@@ -13,6 +13,7 @@ from dexbench.registry import RULES, TASK_VERSION
 from dexbench.task_id import parse_task_id
 from dexbench.tasks import starts
 from dexbench.tasks.env import DexEnv, Task
+from dexbench.tasks.options import check_env_options
 
 #: family name → "module:attribute" of its `Family` (imported on first use).
 FAMILY_MODULES = {
@@ -96,6 +97,10 @@ def load_task(task_id: str, object_mesh: str | None = None, reference_cut: bool 
 def make_env(task_id: str, object_mesh: str | None = None, reference_cut: bool = True,
              **kwargs) -> DexEnv:
     """``gymnasium.make`` entry point: ``object_mesh`` and ``reference_cut`` go to `load_task`;
-    the other ``kwargs`` to `DexEnv` (reward, action_mode, start, ...)."""
+    the other ``kwargs`` to `DexEnv` (reward, action_mode, start, ...). Boolean options must be
+    bools and a reward spec non-empty (`dexbench.tasks.options`: one-line `EnvOptionError` /
+    `DexBenchError` otherwise)."""
+    kwargs = check_env_options({**kwargs, "reference_cut": reference_cut})
+    reference_cut = kwargs.pop("reference_cut")
     task = load_task(task_id, object_mesh=object_mesh, reference_cut=reference_cut)
     return DexEnv(task, **kwargs)
