@@ -169,6 +169,32 @@ class StepDeadline:
             raise PolicyTimeout
 
 
+# ---------------------------------------------------------------- privilege
+#: Env options that give the policy privileged help (the reference oracle teleports the objects).
+PRIVILEGED_ENV_KWARGS = ("teleport_object",)
+
+
+def has_simulator_access(policy: Any) -> bool:
+    """Whether `run_episode` hands ``policy`` the simulator (``task_info["env"]``): it (or its
+    class) declares ``privileged = True``."""
+    return bool(getattr(policy, "privileged", False) or getattr(type(policy), "privileged", False))
+
+
+def run_is_privileged(policy: Any, env_kwargs: dict[str, Any]) -> bool:
+    """Whether a run of ``policy`` with ``env_kwargs`` is privileged: the policy gets the
+    simulator, or an env option in `PRIVILEGED_ENV_KWARGS` is on. Recorded as
+    ``config["privileged"]`` whatever the policy spec string says."""
+    return has_simulator_access(policy) or any(env_kwargs.get(k) for k in PRIVILEGED_ENV_KWARGS)
+
+
+def _spec_policy(policy_spec: str) -> Any:
+    """The built-in policy class a spec names (None for other specs): for a config made without
+    a loaded policy (``dexbench certify``'s report)."""
+    from dexbench.policies.baselines import BASELINES
+
+    return BASELINES.get(policy_spec.strip())
+
+
 def run_episode(env: Any, policy: Any, seed: int,
                 step_timeout_s: float | None = None) -> dict[str, Any]:
     """One episode of ``policy`` on ``env``; failures are returned in the record, not raised."""
@@ -181,7 +207,7 @@ def run_episode(env: Any, policy: Any, seed: int,
     try:
         if callable(getattr(policy, "reset", None)):
             info = task_info(env, seed)
-            if getattr(policy, "privileged", False):  # e.g. the oracle: it plans on the physics
+            if has_simulator_access(policy):  # e.g. the oracle: it plans on the physics
                 info["env"] = env
             policy.reset(info)
     except Exception as exc:
@@ -379,11 +405,14 @@ def run_config(ids: list[str], policy_spec: str, episodes: int, seed: int,
                backend: str = "local") -> dict[str, Any]:
     """The ``config`` block of an evaluation report (what `evaluate` records for its run), with
     the ``provenance`` of this machine and software (`dexbench.evaluation.provenance.describe`;
-    its ``tasks`` block is filled by `evaluate` from the episode records)."""
+    its ``tasks`` block is filled by `evaluate` from the episode records). ``privileged``:
+    `run_is_privileged` (``policy`` None: the built-in policy ``policy_spec`` names, if any)."""
     from dexbench import __version__
     from dexbench.evaluation.provenance import describe
     from dexbench.evaluation.store import policy_hash
 
+    if policy is None:
+        policy = _spec_policy(policy_spec)
     kwargs = {**dict(env_kwargs or {}), **getattr(policy, "env_kwargs", {})}
     if suite is not None and not isinstance(suite, dict):
         suite = {"name": suite.name, "version": int(suite.version)}
@@ -391,16 +420,16 @@ def run_config(ids: list[str], policy_spec: str, episodes: int, seed: int,
             "env_kwargs": kwargs, "dexbench_version": __version__, "suite": suite,
             "policy_hash": policy_hash(policy_spec), "step_timeout_s": step_timeout_s,
             "episode_timeout_s": episode_timeout_s, "backend": backend,
-            "provenance": describe(ids)}
+            "privileged": run_is_privileged(policy, kwargs), "provenance": describe(ids)}
 
 
 def check_env_kwargs(env_kwargs: dict[str, Any]) -> None:
-    """Usage errors in the env options (a bad reward spec or action mode), before any env is
-    built: a task that then fails to build is a task failure, not a bad argument."""
-    from dexbench.rewards.compose import parse_reward_spec
+    """Usage errors in the env options (a bad reward spec, action mode or a non-bool boolean
+    option: `dexbench.tasks.options`), before any env is built: a task that then fails to build
+    is a task failure, not a bad argument."""
+    from dexbench.tasks.options import check_env_options
 
-    if env_kwargs.get("reward"):
-        parse_reward_spec(str(env_kwargs["reward"]))
+    check_env_options(env_kwargs)
     mode = env_kwargs.get("action_mode", "absolute")
     if mode not in ("absolute", "residual"):
         raise ValueError(f"action_mode={mode!r}: use 'absolute' or 'residual'")
@@ -471,6 +500,11 @@ def evaluate(
     a failed one. ``summary["failed_episodes"]`` counts them (and each block's ``n_failed``).
     Unknown task ids, a bad policy spec or a bad reward spec are still rejected before any
     episode runs.
+
+    ``config["privileged"]`` is True when the policy received the simulator (it declares
+    ``privileged = True``: `has_simulator_access`) or a privileged env option was on
+    (`PRIVILEGED_ENV_KWARGS`), whatever its spec string; the leaderboard files such runs only as
+    ``policy_type: privileged``.
 
     ``config["provenance"]`` says where the result came from (versions, git commit, CPU, threads,
     OS: `dexbench.evaluation.provenance`) and, in ``provenance["tasks"]``, each task's

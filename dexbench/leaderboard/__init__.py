@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from dexbench.errors import DexBenchError
 from dexbench.leaderboard.render import boards, markdown, page, splice_readme
 from dexbench.leaderboard.validate import Rejected, Submission, find_submissions, load_submission
 
@@ -42,6 +43,16 @@ class BuildResult:
         return not self.rejected and not self.stale
 
 
+def _check_outputs(root: Path) -> None:
+    """`DexBenchError` (one line) when a file the build writes or deletes is a symlink: it would
+    write (or delete figures) outside the leaderboard."""
+    for path in (root / "README.md", root / "index.html", root / "plots",
+                 *(root / "plots").glob("*.png")):
+        if path.is_symlink():
+            raise DexBenchError(f"{path} is a symlink: the build writes only real files under "
+                                f"{root}; replace it with a file or folder")
+
+
 def build(root: str | Path = "leaderboard", check: bool = False) -> BuildResult:
     """Validate every submission under ``root`` and render the accepted ones.
 
@@ -49,10 +60,11 @@ def build(root: str | Path = "leaderboard", check: bool = False) -> BuildResult:
     what a build would write (the figures are not compared).
     """
     root = Path(root)
+    _check_outputs(root)
     result = BuildResult()
     for folder in find_submissions(root):
         try:
-            result.accepted.append(load_submission(folder))
+            result.accepted.append(load_submission(folder, root))
         except Rejected as exc:
             result.rejected.append((folder, str(exc)))
     ranked = boards(result.accepted)

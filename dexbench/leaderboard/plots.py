@@ -40,7 +40,8 @@ def _save(fig, path: Path) -> Path:
 
 
 def _label(entry) -> str:
-    return entry.name + (" [privileged]" if entry.privileged else "")
+    """The entry's name as literal text (a ``$`` would start matplotlib mathtext)."""
+    return entry.name.replace("$", r"\$") + (" [privileged]" if entry.privileged else "")
 
 
 def heatmap(board: SuiteBoard, path: Path) -> Path:

@@ -7,6 +7,12 @@ inline CSS and a small inline script that sorts a table by the clicked column; i
 from the network. Nothing here depends on the time or the machine, so a rebuild of the same
 submissions gives the same bytes.
 
+Every submitted string (name, authors, description, url, policy spec, the software versions of
+the provenance) is shown as text: HTML-escaped on the page; in the Markdown table on one line,
+with markup characters backslash-escaped and raw HTML escaped (`_md_text`), the policy spec in a
+code span whose fence no backtick inside can close (`_md_code`). The url is already restricted to
+a plain http(s) address (`dexbench.leaderboard.validate.URL_PATTERN`).
+
 Each entry shows the software that produced it (dexbench version and git commit, MuJoCo version,
 from its ``config.provenance``). Fingerprints: per task, an entry's task fingerprint (what its
 episode records report) is compared with the suite's reference fingerprint — the ``replay``
@@ -20,6 +26,7 @@ from __future__ import annotations
 
 import html
 import math
+import re
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -165,8 +172,35 @@ def _with_ci(sub: Submission, key: str = "success") -> str:
 
 
 # ---------------------------------------------------------------- Markdown
+#: Characters that start Markdown markup inside a table cell (emphasis, links, code, tables,
+#: strike-through, escapes); `_md_text` backslash-escapes them and HTML-escapes & < >.
+_MD_MARKUP = re.compile(r"([\\`*_\[\]|~])")
+
+
+def _one_line(text: Any) -> str:
+    """``str(text)`` with line breaks, control and other invisible characters as spaces."""
+    return " ".join("".join(c if c.isprintable() else " " for c in str(text)).split())
+
+
 def _md(text: str) -> str:
+    """Trusted text (a suite manifest's description) for a table or paragraph: one line, pipes
+    escaped."""
     return text.replace("|", "\\|").replace("\n", " ")
+
+
+def _md_text(text: Any) -> str:
+    """Submitted text (a name, the software versions) as literal Markdown: one line, markup
+    characters backslash-escaped and raw HTML escaped (``<script>`` shows as text)."""
+    return html.escape(_MD_MARKUP.sub(r"\\\1", _one_line(text)), quote=False)
+
+
+def _md_code(text: Any) -> str:
+    """Submitted text (a policy spec) as a Markdown code span: a fence longer than any backtick
+    run inside, pipes escaped (a table cell), one line. A code span shows HTML as text."""
+    flat = _one_line(text).replace("|", "\\|")
+    fence = "`" * (max((len(run) for run in re.findall(r"`+", flat)), default=0) + 1)
+    pad = " " if flat.startswith("`") or flat.endswith("`") else ""
+    return f"{fence}{pad}{flat}{pad}{fence}"
 
 
 def markdown(boards_: Sequence[SuiteBoard]) -> str:
@@ -196,7 +230,7 @@ def markdown(boards_: Sequence[SuiteBoard]) -> str:
 
 
 def _md_cells(b: SuiteBoard, rank: int, s: Submission, cols: Sequence[tuple[str, str]]) -> list[str]:
-    name = f"[{_md(s.name)}]({s.meta['url']})" if s.meta["url"] else _md(s.name)
+    name = f"[{_md_text(s.name)}]({s.meta['url']})" if s.meta["url"] else _md_text(s.name)
     if s.entry in b.differs:
         n = len(b.differs[s.entry])
         name += f" ⚠ *fingerprint differs ({n} task{'s' if n != 1 else ''})*"
@@ -206,7 +240,7 @@ def _md_cells(b: SuiteBoard, rank: int, s: Submission, cols: Sequence[tuple[str,
     overall = s.summary["overall"]
     return [str(rank), name, kind, _with_ci(s), *(_num(overall.get(k)) for k, _ in cols),
             str(overall["n_episodes"]), str(overall["n_failed"]),
-            f"`{_md(str(s.config.get('policy')))}`", _md(software(s))]
+            _md_code(s.config.get("policy")), _md_text(software(s))]
 
 
 def splice_readme(text: str, table: str) -> str:

@@ -173,9 +173,25 @@ def _instantiate(obj: Any, attr: str, spec: str) -> Policy:
     return policy
 
 
+def check_spec_text(spec: Any) -> str:
+    """``spec`` stripped of surrounding white space; `PolicySpecError` when it is not a string or
+    holds an invisible or non-printable character (a zero-width space, a control character:
+    ``oracle\u200b`` must not pass for another policy than ``oracle``)."""
+    if not isinstance(spec, str):
+        raise PolicySpecError(f"policy spec {spec!r} is a {type(spec).__name__}: give a string "
+                              f"({FORMS})")
+    text = spec.strip()
+    odd = next((i for i, c in enumerate(text) if not c.isprintable()), None)
+    if odd is not None:
+        raise PolicySpecError(f"policy spec {text!r} has an invisible or non-printable character "
+                              f"(U+{ord(text[odd]):04X} at {odd}): retype it without it")
+    return text
+
+
 def load_policy(spec: str) -> Policy:
-    """The policy named by ``spec`` (see the module docstring for the forms)."""
-    spec = spec.strip()
+    """The policy named by ``spec`` (see the module docstring for the forms); a spec with an
+    invisible or non-printable character is refused (`check_spec_text`)."""
+    spec = check_spec_text(spec)
     if spec.startswith("tcp://"):
         from dexbench.policies.remote import RemotePolicy
 
