@@ -22,14 +22,11 @@ from dexbench.references import tcdm
 from dexbench.references.reference import Reference
 from dexbench.references.tcdm import (
     MOVE_POS_TOL,
-    RestrictedUnpickler,
-    UnsafePickleError,
     adroit_keypoints,
     discover_tcdm,
     load_tcdm,
     load_tcdm_cached,
     parse_name,
-    restricted_loads,
 )
 
 # ---------------------------------------------------------------------- tiny GRAB-like object
@@ -247,24 +244,19 @@ class _Evil:
         return (os.system, ("touch pwned_by_pickle",))
 
 
-def test_restricted_unpickler_refuses_code(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_s0_code_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """s_0 is parsed, never unpickled: a pickle that calls os.system is a one-line error naming the
+    file and the global, and nothing ran (tests/hostile/test_tcdm_pickle.py has the full corpus)."""
     monkeypatch.chdir(tmp_path)
     payload = pickle.dumps(_Evil(), protocol=3)
-    with pytest.raises(UnsafePickleError, match=r"(posix|os|nt)\.system"):
-        restricted_loads(payload)
-    with pytest.raises(UnsafePickleError, match="builtins.eval"):
-        restricted_loads(pickle.dumps(eval, protocol=3))
-    # a real s_0 (nested dict of arrays) goes through
-    data = restricted_loads(pickle.dumps(np.array(_s0(), dtype=object), protocol=3))
-    np.testing.assert_array_equal(data.item()["motion_planned"]["position"][:30], QPOS)
-    assert issubclass(RestrictedUnpickler, pickle.Unpickler)
-    # inside a TCDM file: a clear error naming the file, and nothing ran
     root = make_grab_root(tmp_path)
     header = io.BytesIO()
     np.lib.format.write_array_header_1_0(header, {"descr": "|O", "fortran_order": False, "shape": ()})
     path = write_tcdm(root / "tcdm_grab" / "trajectories", s0_raw=header.getvalue() + payload)
-    with pytest.raises(ReferenceFormatError, match=r"box_lift\.npz s_0: refusing .*system"):
+    with pytest.raises(ReferenceFormatError,
+                       match=r"box_lift\.npz: s_0 is not plain data \(global (posix|os|nt)\.system") as info:
         load_tcdm(path, root)
+    assert "\n" not in str(info.value)
     assert not (tmp_path / "pwned_by_pickle").exists()
 
 
@@ -278,7 +270,9 @@ def test_restricted_unpickler_refuses_code(tmp_path: Path, monkeypatch: pytest.M
         ({"length": np.array(SRC_T + 1)}, "length is 21"),
         ({"SIM_SUBSTEPS": np.array(0)}, "SIM_SUBSTEPS is 0"),
         ({"s0": {"initialized": {}}}, "no 'motion_planned' state"),
-        ({"s0": [1, 2, 3]}, "not a dict"),
+        ({"s0": "states"}, "s_0 is a str, not a dict"),
+        # np.array([1, 2, 3], dtype=object) is a 1-d object array: only np.save's 0-d wrapper is read
+        ({"s0": [1, 2, 3]}, r"s_0 is not plain data \(an object-dtype array of shape \(3,\)"),
         ({"s0": {"motion_planned": {"position": np.zeros(12)}}}, r"shape \(12,\)"),
     ],
 )

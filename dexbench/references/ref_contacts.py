@@ -62,5 +62,5 @@ def surface_queries(keypoints: np.ndarray, obj_pos: np.ndarray, obj_quat: np.nda
         return {"frames": int(local.shape[0])}
 
     entry, _ = build_once("ref_contacts", key, build)
-    with np.load(entry / "surface.npz") as z:
+    with np.load(entry / "surface.npz", allow_pickle=False) as z:
         return {k: z[k] for k in ("distance", "point", "normal")}

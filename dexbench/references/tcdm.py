@@ -38,8 +38,9 @@ What the importer does (each checked on the 36 shared files, see ``tests/test_tc
 - ``pregrasp_step``: TCDM trajectories start in the pregrasp; it is the last frame before the object
   leaves its frame-0 pose by more than ``MOVE_POS_TOL`` (5 mm) or ``MOVE_ROT_TOL`` (3°), *choice*.
   On the shared files it is frame 0–9 at 40 Hz (≤ 0.23 s): the human motion starts right away.
-- ``s_0`` is read with :class:`RestrictedUnpickler` (numpy arrays and plain containers only); no
-  arbitrary pickle is ever executed.
+- ``s_0`` is read by :func:`dexbench.references.pickle_data.read_npy_data`, which parses the pickle
+  opcodes itself and rebuilds only plain data (dicts, lists, numbers, numeric numpy arrays): nothing
+  from the file is unpickled or run, and anything else is a one-line ReferenceFormatError.
 - ``door_open``: the door is articulated (frame + ``door_hinge`` + ``latch``, ``object_mjcf/door.xml``)
   and ``objects/`` has no door, so it cannot be a free rigid object. The trajectory still imports: the
   handle point (TCDM's massless ``door/object`` body, world position and orientation) as object
@@ -50,10 +51,8 @@ What the importer does (each checked on the 36 shared files, see ``tests/test_tc
 from __future__ import annotations
 
 import functools
-import io
 import math
 import os
-import pickle
 import re
 import zipfile
 import zlib
@@ -66,6 +65,7 @@ import numpy as np
 from dexbench import paths
 from dexbench.assets.cache import sha256_file
 from dexbench.errors import AssetError, ReferenceFormatError
+from dexbench.references.pickle_data import read_npy_array, read_npy_data
 from dexbench.references.reference import DEFAULT_FPS, Reference
 from dexbench.references.vividex import read_int, read_substeps
 
@@ -96,6 +96,8 @@ ARTICULATED = {
                 "trajectory is the handle point door/object; no DexBench asset exists for it",
     },
 }
+S0_FIX = "re-download the TCDM file, or re-export the trajectory with numeric arrays only"
+"""The fix named by an ``s_0`` that is corrupt or not plain data."""
 REQUIRED_KEYS = ("object_translation", "object_orientation", "SIM_SUBSTEPS", "DATA_SUBSTEPS", "s_0")
 
 _STEM_RE = re.compile(r"^(?P<object>[a-z0-9]+)_(?P<motion>[a-z0-9_]+)$")
@@ -167,79 +169,10 @@ def discover_tcdm(data_root: Path | str | None = None) -> list[TcdmEntry]:
     return out
 
 
-# ---------------------------------------------------------------------- restricted unpickling
-def _numpy_globals() -> dict[tuple[str, str], Any]:
-    try:
-        from numpy._core import multiarray as ma  # numpy >= 2
-    except ImportError:  # pragma: no cover - numpy 1.x
-        from numpy.core import multiarray as ma  # type: ignore[no-redef]
-    allowed: dict[tuple[str, str], Any] = {("numpy", "ndarray"): np.ndarray, ("numpy", "dtype"): np.dtype}
-    for module in ("numpy.core.multiarray", "numpy._core.multiarray"):
-        allowed[(module, "_reconstruct")] = ma._reconstruct
-        allowed[(module, "scalar")] = ma.scalar
-    return allowed
-
-
-class UnsafePickleError(pickle.UnpicklingError):
-    """A pickle asked for a global that :class:`RestrictedUnpickler` does not allow."""
-
-
-class RestrictedUnpickler(pickle.Unpickler):
-    """Unpickles numpy arrays, numpy scalars and plain containers (dict, list, tuple, str, numbers)
-    only. ``find_class`` allows exactly numpy's array reconstruction (``_reconstruct``,
-    ``ndarray``, ``dtype``, ``scalar``, under ``numpy.core`` or ``numpy._core``) and refuses every
-    other global, so no code from the file runs. Containers need no globals at all."""
-
-    ALLOWED = _numpy_globals()
-
-    def find_class(self, module: str, name: str) -> Any:  # noqa: D401 - pickle API
-        try:
-            return self.ALLOWED[(module, name)]
-        except KeyError:
-            raise UnsafePickleError(
-                f"refusing to load global {module}.{name} (only numpy arrays and plain containers "
-                "are allowed)"
-            ) from None
-
-
-def restricted_loads(data: bytes) -> Any:
-    """``pickle.loads`` through :class:`RestrictedUnpickler`."""
-    return RestrictedUnpickler(io.BytesIO(data)).load()
-
-
-def read_object_npy(raw: bytes, source: str = "<memory>") -> Any:
-    """The object of a pickled ``.npy`` (an object array as ``np.save`` writes it), unpickled with
-    :class:`RestrictedUnpickler`; a 0-d array gives its item. ReferenceFormatError when the bytes are
-    not such an array or the pickle wants anything else."""
-    f = io.BytesIO(raw)
-    try:
-        version = np.lib.format.read_magic(f)
-        if version == (1, 0):
-            shape, _, dtype = np.lib.format.read_array_header_1_0(f)
-        elif version == (2, 0):
-            shape, _, dtype = np.lib.format.read_array_header_2_0(f)
-        else:
-            raise ValueError(f"unsupported .npy version {version}")
-    except ValueError as exc:
-        raise ReferenceFormatError(f"{source}: not a .npy array ({exc}); re-download the file") from exc
-    if not dtype.hasobject:
-        return np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
-    try:
-        obj = restricted_loads(f.read())
-    except UnsafePickleError as exc:
-        raise ReferenceFormatError(f"{source}: {exc}; this is not a TCDM state dict, do not trust "
-                                   "the file: re-download it") from exc
-    except Exception as exc:  # truncated / corrupt pickle stream
-        raise ReferenceFormatError(f"{source}: corrupt pickle ({type(exc).__name__}: {exc}); "
-                                   "re-download the file") from exc
-    if isinstance(obj, np.ndarray) and obj.dtype.hasobject and obj.shape == () == tuple(shape):
-        return obj.item()
-    return obj
-
-
 # ---------------------------------------------------------------------- file reading
 def _read_file(path: Path) -> tuple[dict[str, np.ndarray], Any]:
-    """Numeric arrays (no pickle) and the restricted-unpickled ``s_0`` of a TCDM ``.npz``."""
+    """Numeric arrays (no pickle) and the plain data of ``s_0`` (parsed, never unpickled) of a TCDM
+    ``.npz``."""
     src = str(path)
     if not path.is_file():
         raise ReferenceFormatError(f"{src}: no such TCDM trajectory; check the path or set "
@@ -256,13 +189,13 @@ def _read_file(path: Path) -> tuple[dict[str, np.ndarray], Any]:
             for key, member in members.items():
                 if key == "s_0":
                     continue
-                arrays[key] = np.lib.format.read_array(io.BytesIO(zf.read(member)), allow_pickle=False)
+                arrays[key] = read_npy_array(zf.read(member), f"{src}: {key}")
     except ReferenceFormatError:
         raise
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, KeyError) as exc:
         cause = f"{type(exc).__name__}: {exc}".splitlines()[0]
         raise ReferenceFormatError(f"{src}: not a readable TCDM .npz ({cause}); re-download it") from exc
-    return arrays, read_object_npy(s0_raw, f"{src} s_0")
+    return arrays, read_npy_data(s0_raw, f"{src}: s_0", S0_FIX)
 
 
 def _state(s0: Any, key: str, n_dof: int, src: str) -> np.ndarray:

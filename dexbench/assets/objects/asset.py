@@ -108,7 +108,7 @@ def write_entry(
 def asset_from_entry(info: ObjectInfo, entry: Path, manifest: Mapping[str, Any]) -> ObjectAsset:
     """The asset described by a complete cache entry (reads only the small points file)."""
     try:
-        points = np.load(entry / manifest["surface_points"])
+        points = np.load(entry / manifest["surface_points"], allow_pickle=False)
         return ObjectAsset(
             info=info,
             source=str(manifest["source"]),
