@@ -170,6 +170,19 @@ def discover_tcdm(data_root: Path | str | None = None) -> list[TcdmEntry]:
 
 
 # ---------------------------------------------------------------------- file reading
+#: The largest .npz member DexBench reads (bytes, uncompressed): a real TCDM member is under 1 MB;
+#: the cap keeps a zip bomb from exhausting memory (zipfile stops at the declared size).
+MAX_MEMBER_BYTES = 256 << 20
+
+
+def _read_member(zf: zipfile.ZipFile, name: str, src: str) -> bytes:
+    size = zf.getinfo(name).file_size
+    if size > MAX_MEMBER_BYTES:
+        raise ReferenceFormatError(f"{src}: member {name} would unpack to {size} bytes (more than "
+                                   f"{MAX_MEMBER_BYTES}); re-download the TCDM file")
+    return zf.read(name)
+
+
 def _read_file(path: Path) -> tuple[dict[str, np.ndarray], Any]:
     """Numeric arrays (no pickle) and the plain data of ``s_0`` (parsed, never unpickled) of a TCDM
     ``.npz``."""
@@ -185,11 +198,11 @@ def _read_file(path: Path) -> tuple[dict[str, np.ndarray], Any]:
                 if key not in members:
                     raise ReferenceFormatError(f"{src}: {key} is missing (required TCDM key); "
                                                "re-download the file")
-            s0_raw = zf.read(members["s_0"])
+            s0_raw = _read_member(zf, members["s_0"], src)
             for key, member in members.items():
                 if key == "s_0":
                     continue
-                arrays[key] = read_npy_array(zf.read(member), f"{src}: {key}")
+                arrays[key] = read_npy_array(_read_member(zf, member, src), f"{src}: {key}")
     except ReferenceFormatError:
         raise
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, KeyError) as exc:

@@ -421,3 +421,17 @@ def test_no_dexbench_module_unpickles() -> None:
     ``allow_pickle=False`` explicitly."""
     offences = [o for path in sorted(Path(dexbench.__file__).parent.rglob("*.py")) for o in _offences(path)]
     assert not offences, "; ".join(offences)
+
+
+def test_a_zip_bomb_member_is_refused_before_it_is_unpacked(tmp_path: Path, monkeypatch) -> None:
+    """A member that would unpack beyond `MAX_MEMBER_BYTES` is refused from its declared size
+    (here the cap is lowered to 1 KiB; a real member is far below the real 256 MiB)."""
+    import dexbench.references.tcdm as tcdm
+
+    monkeypatch.setattr(tcdm, "MAX_MEMBER_BYTES", 1024)
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.zeros(4096), allow_pickle=False)
+    path = _tcdm_file(tmp_path / "tcdm_grab" / "trajectories", _npy(_stream(POINTER_ARRAY)),
+                      object_translation=buf.getvalue())
+    message = _refusal(load_tcdm, path, tmp_path)
+    assert "would unpack to" in message and "re-download" in message
