@@ -45,7 +45,7 @@ from dexbench.task_id import parse_task_id
 
 CERTIFIED = "certified"
 SUFFIX = "_certified"
-CERTIFICATE_DIR = Path(__file__).parent / "certificates"
+CERTIFICATE_DIR = Path(__file__).parent / "certificates"  # = dexbench.certificates.CERTIFICATE_DIR
 LOG_NAME = "certificates.jsonl"
 FORMAT_VERSION = 1
 #: Families whose certified episodes become references (the others' tasks build their reference
@@ -344,14 +344,8 @@ def publish(name: str, certificates: Iterable[dict[str, Any]], path: Path | None
 
 
 def certificate_for(task_id: str, directory: Path | None = None) -> dict[str, Any] | None:
-    """The committed certificate of ``task_id`` (None when no published file in ``directory``,
-    default `CERTIFICATE_DIR`, lists it)."""
-    for path in sorted((directory or CERTIFICATE_DIR).glob("*.json")):
-        try:
-            doc = json.loads(path.read_text())
-        except (OSError, ValueError):
-            continue
-        entry = doc.get("tasks", {}).get(task_id)
-        if entry is not None:
-            return {**entry, "published_in": path.name, "stale": doc.get("stale")}
-    return None
+    """The committed certificate of ``task_id`` (`dexbench.certificates.certificate_for`, in
+    ``directory``, default `CERTIFICATE_DIR`)."""
+    from dexbench.certificates import certificate_for as lookup
+
+    return lookup(task_id, directory or CERTIFICATE_DIR)

@@ -41,11 +41,6 @@ class Contacts:
     def __len__(self) -> int:
         return len(self.link)
 
-    def link_force(self, obj: int = 0) -> np.ndarray:
-        """Total normal force (N) per link group (6,) on object ``obj``."""
-        sel = self.obj == obj
-        return np.bincount(self.link[sel], weights=self.normal_force[sel], minlength=N_LINKS)
-
     def on(self, obj: int) -> Contacts:
         """The contacts on one object."""
         sel = self.obj == obj

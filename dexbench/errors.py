@@ -33,3 +33,7 @@ class ActionError(DexBenchError, ValueError):
 class EnvOptionError(DexBenchError, TypeError, ValueError):
     """A keyword argument of ``gym.make`` / ``make_env`` has the wrong type or value (e.g.
     ``teleport_object="no"``: a string where a bool is needed)."""
+
+
+class PolicySpecError(DexBenchError, ValueError):
+    """A policy spec names nothing loadable, or what it names is not a policy."""

@@ -13,13 +13,11 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-from dexbench.task_id import KNOWN_HANDS, NAMESPACE, TaskId
+from dexbench.task_id import DEXTEROUS_HANDS, NAMESPACE, TaskId
 
 #: The version of every task definition (the ids' ``-v<N>``); see docs/VERSIONING.md.
 TASK_VERSION = 1
 ENTRY_POINT = "dexbench.tasks.factory:make_env"
-#: Multi-finger hands (every family); the arm-and-gripper robots join only where listed.
-DEXTEROUS_HANDS = tuple(h for h in KNOWN_HANDS if h != "panda")
 
 
 @dataclass(frozen=True)
@@ -62,7 +60,6 @@ RULES: dict[str, FamilyRule] = {
     "Bimanual": FamilyRule(sources=("builtin",), hands=("adroit", "shadow", "allegro"),
                            synthetic=("carry", "handover")),
 }
-FAMILIES = tuple(RULES)
 
 
 #: Hands (and Bimanual pair names) whose models ship with pip packages (gymnasium-robotics); every

@@ -17,6 +17,8 @@ DEFAULT_REFERENCE = "builtin"
 DEFAULT_HAND = "adroit"
 KNOWN_HANDS = ("adroit", "adroit_left", "shadow", "shadow_left", "allegro", "allegro_left", "leap",
                "robotiq", "panda")
+#: Multi-finger hands (every family); the arm-and-gripper robots join only where listed.
+DEXTEROUS_HANDS = tuple(h for h in KNOWN_HANDS if h != "panda")
 #: Families whose ids always name the hand, default included: there it names a two-hand model
 #: (``Bimanual-mustard-carry-adroit-v1`` is the Adroit pair, ``adroit`` + ``adroit_left``).
 HAND_NAMED_FAMILIES = ("Bimanual",)

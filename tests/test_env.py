@@ -27,10 +27,10 @@ def env():
 def test_make_in_fresh_interpreter_without_import():
     code = (
         "import gymnasium as gym; e = gym.make('DexBench/Relocate-mustard-v1'); "
-        "o, _ = e.reset(seed=0); e.step(e.action_space.sample()); print(o.shape)"
+        "o, _ = e.reset(seed=0); e.step(e.action_space.sample()); print(o.shape, e.unwrapped.task_id)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert "(" in out.stdout
+    assert out.stdout.strip() == f"{gym.make(TASK).observation_space.shape} {TASK}"
 
 
 def test_check_env_passes(env):

@@ -229,10 +229,12 @@ def test_retry_failed_reruns_only_the_uncertified(tmp_path, monkeypatch):
 
 
 def test_a_suite_can_require_certified_tasks(tmp_path, monkeypatch):
+    import dexbench.certificates
     from dexbench.errors import UnknownTaskError
     from dexbench.suites import Suite, check_available
 
-    monkeypatch.setattr(cert_mod, "CERTIFICATE_DIR", tmp_path)
+    monkeypatch.setattr(cert_mod, "CERTIFICATE_DIR", tmp_path)  # where certify publishes
+    monkeypatch.setattr(dexbench.certificates, "CERTIFICATE_DIR", tmp_path)  # where suites look
     other = "DexBench/Relocate-mug-v1"
     suite = Suite("demo", 1, "", "none", 0, 1, (TASK, other), require_certified=True)
     cert_mod.publish("demo", [{"task_id": TASK, "certified": True, "attempts": [{}],

@@ -83,13 +83,13 @@ class RayWorker:
 
 def _absolute_spec(spec: str) -> str:
     """``file.py:attr`` with the file's absolute path (actors may run elsewhere)."""
-    from dexbench.policies.loader import _is_file_target
+    from dexbench.policies.loader import is_file_target
 
     spec = spec.strip()
     if spec.startswith("tcp://") or ":" not in spec:
         return spec
     target, attr = spec.rsplit(":", 1)
-    if target and _is_file_target(target):
+    if target and is_file_target(target):
         return f"{Path(target).expanduser().resolve()}:{attr}"
     return spec
 

@@ -35,7 +35,6 @@ import importlib.util
 import json
 import math
 import sqlite3
-from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -339,10 +338,6 @@ class ResultsStore:
         # Copy the committed episode into the main file now (cheap: a few pages), so that even
         # after a SIGKILL a copy of the ``.sqlite`` file alone holds every stored episode.
         self._db.execute("PRAGMA wal_checkpoint(PASSIVE)")
-
-    def add_episodes(self, run_id: int, records: Iterable[dict[str, Any]]) -> None:
-        for rec in records:
-            self.add_episode(run_id, rec)
 
     def done(self, run_id: int) -> set[tuple[str, int]]:
         """The (task id, seed) pairs of ``run_id`` already stored."""

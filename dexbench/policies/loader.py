@@ -24,15 +24,11 @@ from typing import Any
 
 import numpy as np
 
-from dexbench.errors import DexBenchError
+from dexbench.errors import PolicySpecError
 from dexbench.policies.baselines import BASELINES, Policy
 
 FORMS = ("zero, random, replay, hold, reference, package.module:attr, path/to/file.py:attr or "
          "tcp://HOST:PORT (a policy server)")
-
-
-class PolicySpecError(DexBenchError, ValueError):
-    """A policy spec names nothing loadable, or what it names is not a policy."""
 
 
 class FunctionPolicy:
@@ -46,7 +42,7 @@ class FunctionPolicy:
         return self.fn(obs)
 
 
-def _is_file_target(target: str) -> bool:
+def is_file_target(target: str) -> bool:
     return target.endswith(".py") or "/" in target or os.sep in target
 
 
@@ -205,5 +201,5 @@ def load_policy(spec: str) -> Policy:
     target, attr = spec.rsplit(":", 1)
     if not target or not attr:
         raise PolicySpecError(f"policy spec {spec!r} lacks a module/file or attribute: use {FORMS}")
-    module = _load_file(target, spec) if _is_file_target(target) else _import_module(target, spec)
+    module = _load_file(target, spec) if is_file_target(target) else _import_module(target, spec)
     return _instantiate(_resolve(module, attr, spec), attr, spec)

@@ -138,7 +138,7 @@ class RemotePolicy:
     @classmethod
     def from_spec(cls, spec: str) -> RemotePolicy:
         """From a ``tcp://HOST:PORT[?timeout=SECONDS]`` spec; `PolicySpecError` if malformed."""
-        from dexbench.policies.loader import PolicySpecError
+        from dexbench.errors import PolicySpecError
 
         try:
             host, port, query = parse_address(spec)

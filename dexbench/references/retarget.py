@@ -491,7 +491,7 @@ def main(argv: list[str] | None = None) -> None:
     import argparse
     import json
 
-    from dexbench.registry import DEXTEROUS_HANDS
+    from dexbench.task_id import DEXTEROUS_HANDS
 
     parser = argparse.ArgumentParser(description="retargeting quality over a reference source")
     parser.add_argument("--hands", nargs="*", default=list(DEXTEROUS_HANDS))

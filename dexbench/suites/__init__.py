@@ -10,7 +10,7 @@ reference is flagged (`reference_flags`: a Relocate reference whose object never
 DexYCB-derived one whose object does not rest where it starts). ``splits`` names subsets
 (seen/unseen objects or subjects) as lists of ids. An optional ``"require_certified": true`` makes
 `check_available` refuse the suite unless every task has a published oracle certificate of
-success (`dexbench.certify.certificate_for`).
+success (`dexbench.certificates.certificate_for`).
 `write_manifests` regenerates them from the registry (``python -m dexbench.suites --write``, with
 the shared data present; ``write_manifests(names=...)`` only the named ones); a changed task list,
 seed, episode count or start mode means a new suite ``version`` (docs/VERSIONING.md).
@@ -97,7 +97,7 @@ def check_available(suite: Suite, task_ids: tuple[str, ...]) -> None:
         raise UnknownTaskError(f"suite {suite.name!r}: {len(missing)} of {len(task_ids)} tasks are "
                                f"not registered here (e.g. {missing[0]}): {hint}")
     if suite.require_certified:
-        from dexbench.certify import certificate_for
+        from dexbench.certificates import certificate_for
 
         bad = [t for t in task_ids
                if not ((c := certificate_for(t) or {}).get("certified") and not c.get("stale"))]
