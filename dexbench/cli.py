@@ -1,5 +1,5 @@
-"""The ``dexbench`` command: ``list``, ``info``, ``evaluate``, ``report``, ``ablate``,
-``leaderboard build`` and ``data import``.
+"""The ``dexbench`` command: ``list``, ``info``, ``evaluate``, ``report``, ``certify``,
+``ablate``, ``leaderboard build`` and ``data import`` (``dexbench COMMAND --help`` for each).
 
 Imports are lazy so that ``dexbench list`` does not load MuJoCo.
 """
@@ -12,6 +12,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from dexbench.task_id import KNOWN_HANDS
 
 EVALUATE_EPILOG = """\
 exit status:
@@ -28,6 +30,8 @@ EXIT_FAILED_EPISODES = 3
 
 
 def _parser() -> argparse.ArgumentParser:
+    from dexbench.references.catalogue import SOURCE_MESH  # the reference sources
+
     p = argparse.ArgumentParser(prog="dexbench", description="DexBench: dexterous-hand benchmark")
     sub = p.add_subparsers(dest="command", required=True,
                            metavar="{list,info,evaluate,report,certify,ablate,leaderboard,data}")
@@ -35,9 +39,8 @@ def _parser() -> argparse.ArgumentParser:
     ls = sub.add_parser("list", help="print task ids, one per line")
     ls.add_argument("--family", help="e.g. Relocate")
     ls.add_argument("--object", help="object short name, e.g. mustard")
-    ls.add_argument("--source", help="builtin, dexycb, tcdm or dexycb_raw")
-    ls.add_argument("--hand", help="adroit, adroit_left, shadow, shadow_left, allegro, allegro_left, "
-                    "leap, robotiq, panda")
+    ls.add_argument("--source", help=f"one of {', '.join(SOURCE_MESH)}")
+    ls.add_argument("--hand", help=f"one of {', '.join(KNOWN_HANDS)}")
     ls.add_argument("--menagerie", choices=("yes", "no"), default=None,
                     help="only ids that need a MuJoCo Menagerie model (yes) or that build with pip "
                     "packages alone (no)")
