@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dexbench.metrics.track import quat_to_mat
+from dexbench.geometry import quat_to_mat
 
 REST_SPEED = 0.05  # m/s, *choice*: final object speed below which it counts as resting
 INNER_RADIUS_FRACTION = 0.9  # *choice*: inner radius / bounding-box half-width (wall thickness)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dexbench.metrics.track import quat_to_mat
+from dexbench.geometry import quat_to_mat
 
 POUR_POS_TOL = 0.03  # m, *choice* (SPEC §4)
 POUR_TILT_TOL_DEG = 15.0  # deg, *choice* (SPEC §4)

@@ -36,6 +36,9 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
+# rotation_errors_deg (this metric's public name) and quat_mul are re-exported from the geometry module.
+from dexbench.geometry import quat_angles_deg as rotation_errors_deg
+from dexbench.geometry import quat_mul, quat_to_mat  # noqa: F401 (quat_mul: re-exported)
 from dexbench.metrics.horizon import POSITION_CAP, ROTATION_CAP_DEG, pad_to_horizon
 
 E_R_THRESHOLD_DEG = 30.0  # deg, ManipTrans
@@ -45,52 +48,6 @@ E_FT_THRESHOLD = 0.06  # m, ManipTrans
 ADD_NUM_SAMPLES = 500  # object-frame samples per object / part, DexMachina
 # Exactly DexMachina's np.arange(0.01, 0.1, 0.01): 9 thresholds, 0.01 … 0.09 m.
 ADD_THRESHOLDS = np.arange(0.01, 0.1, 0.01)
-
-
-def _unit(q: np.ndarray) -> np.ndarray:
-    q = np.asarray(q, dtype=float)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a ⊗ b of wxyz quaternions, broadcast over leading axes."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
-
-
-def quat_to_mat(q: np.ndarray) -> np.ndarray:
-    """(..., 4) wxyz quaternions → (..., 3, 3) rotation matrices (body → world)."""
-    w, x, y, z = np.moveaxis(_unit(q), -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=-2,
-    )
-
-
-def rotation_errors_deg(quat: np.ndarray, ref_quat: np.ndarray) -> np.ndarray:
-    """Angle (deg, in [0, 180]) of q_ref ⊗ q⁻¹ per quaternion pair; (..., 4) → (...).
-
-    q and −q are the same rotation: the angle is 2·atan2(‖v‖, |w|) of the relative quaternion,
-    i.e. 2·acos(|q_ref · q|), written with atan2 for accuracy near 0.
-    """
-    q = _unit(quat)
-    q_inv = q * np.array([1.0, -1.0, -1.0, -1.0])
-    rel = quat_mul(_unit(ref_quat), q_inv)
-    return np.degrees(2.0 * np.arctan2(np.linalg.norm(rel[..., 1:], axis=-1), np.abs(rel[..., 0])))
 
 
 def _distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:

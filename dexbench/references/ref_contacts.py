@@ -15,8 +15,9 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-import mujoco
 import numpy as np
+
+from dexbench.geometry import to_frame
 
 CONTACT_THRESHOLD = 0.015  # m, keypoint–surface distance counted as contact (*choice*)
 #: Closest points are the nearest of this many fixed surface samples (spacing ≈ 2–3 mm on a YCB
@@ -26,23 +27,13 @@ SURFACE_SAMPLES = 8000
 VERSION = 1
 
 
-def _to_object(points: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
-    """World points (N, M, 3) into the object frame of poses (N, 3) / (N, 4)."""
-    out = np.empty_like(points)
-    R = np.empty(9)
-    for f in range(len(points)):
-        mujoco.mju_quat2Mat(R, quat[f])
-        out[f] = (points[f] - pos[f]) @ R.reshape(3, 3)
-    return out
-
-
 def surface_queries(keypoints: np.ndarray, obj_pos: np.ndarray, obj_quat: np.ndarray, asset
                     ) -> dict[str, np.ndarray]:
     """Per frame and keypoint (N, M): ``distance`` (m, unsigned), ``point`` (N, M, 3) closest
     surface point and ``normal`` (N, M, 3) inward unit normal, both in the object frame."""
     from dexbench.assets.cache import build_once
 
-    local = _to_object(np.asarray(keypoints, float), obj_pos, obj_quat)
+    local = to_frame(np.asarray(keypoints, float), obj_pos, obj_quat)
     digest = hashlib.sha256(np.ascontiguousarray(local).tobytes()).hexdigest()[:32]
     key = {"kind": "ref_contacts", "version": VERSION, "points": digest, "asset": asset.cache_key}
 

@@ -36,6 +36,7 @@ from scipy.optimize import least_squares
 
 from dexbench.assets.hands.spec import MANO_TIPS, MANO_WRIST, HandSpec
 from dexbench.errors import ReferenceFormatError
+from dexbench.geometry import mj_quat_to_mat
 from dexbench.references.reference import Reference
 
 RETARGET_VERSION = 1
@@ -405,9 +406,7 @@ def _object_pieces(ref: Reference) -> list:
         frame = []
         k = 0
         for o, oid in enumerate(ref.object_ids):
-            rot = np.empty(9)
-            mujoco.mju_quat2Mat(rot, ref.object_quat[t, o])
-            R, p = rot.reshape(3, 3), ref.object_pos[t, o]
+            R, p = mj_quat_to_mat(ref.object_quat[t, o]), ref.object_pos[t, o]
             for _ in load_object(oid).collision_meshes:
                 n, off = local[k]
                 nw = n @ R.T

@@ -10,12 +10,11 @@ hand is retargeted to the new keypoints).
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
-import mujoco
 import numpy as np
 
+from dexbench.geometry import mj_quat_to_mat, slerp
 from dexbench.references.reference import Reference
 
 LIFT_CUT = 0.04  # m: the demonstration is cut where the object first rises this far (*choice*)
@@ -36,23 +35,6 @@ def _smooth(n: int) -> np.ndarray:
     return s * s * (3.0 - 2.0 * s)
 
 
-def _slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
-    dot = float(q0 @ q1)
-    if dot < 0:
-        q1, dot = -q1, -dot
-    if dot > 0.9995:
-        q = q0 + s * (q1 - q0)
-        return q / np.linalg.norm(q)
-    th = math.acos(dot)
-    return (math.sin((1 - s) * th) * q0 + math.sin(s * th) * q1) / math.sin(th)
-
-
-def axis_angle_quat(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Quaternion (wxyz) of a rotation by ``angle`` (rad) about the unit ``axis``."""
-    a = np.asarray(axis, float) / np.linalg.norm(axis)
-    return np.array([math.cos(angle / 2), *(math.sin(angle / 2) * a)])
-
-
 def moves(start_pos: np.ndarray, start_quat: np.ndarray,
           waypoints: list[tuple[np.ndarray, np.ndarray, int]]) -> tuple[np.ndarray, np.ndarray]:
     """Object poses along smooth moves: each waypoint (pos, quat, frames) is reached in that many
@@ -63,7 +45,7 @@ def moves(start_pos: np.ndarray, start_quat: np.ndarray,
         p1, q1 = np.asarray(p1, float), np.asarray(q1, float)
         for s in _smooth(n):
             pos.append(p0 + s * (p1 - p0))
-            quat.append(_slerp(q0, q1, float(s)))
+            quat.append(slerp(q0, q1, float(s)))
         p0, q0 = p1, q1
     return np.array(pos), np.array(quat)
 
@@ -73,20 +55,14 @@ def _rigid(points: np.ndarray, p0: np.ndarray, R0: np.ndarray, p1: np.ndarray, R
     return (points - p0) @ R0 @ R1.T + p1
 
 
-def _mat(q: np.ndarray) -> np.ndarray:
-    out = np.empty(9)
-    mujoco.mju_quat2Mat(out, q)
-    return out.reshape(3, 3)
-
-
 def append_object_motion(ref: Reference, cut: int, pos: np.ndarray, quat: np.ndarray,
                          note: str) -> Reference:
     """``ref`` up to frame ``cut`` (inclusive), then object 0 at the poses (F, 3)/(F, 4) with the
     hand carried rigidly; other objects hold their pose at ``cut``."""
     keep = slice(0, cut + 1)
     F = len(pos)
-    p0, R0 = ref.object_pos[cut, 0], _mat(ref.object_quat[cut, 0])
-    mats = [_mat(q) for q in quat]
+    p0, R0 = ref.object_pos[cut, 0], mj_quat_to_mat(ref.object_quat[cut, 0])
+    mats = mj_quat_to_mat(quat)
 
     def carried(points: np.ndarray) -> np.ndarray:  # points (T, ..., 3) → appended (F, ..., 3)
         last = points[cut]

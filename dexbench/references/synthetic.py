@@ -26,6 +26,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from dexbench.geometry import yaw_quat
 from dexbench.references.reference import Reference
 
 GENERATOR_VERSION = 2
@@ -173,7 +174,7 @@ def demonstrate(object_short: str, p: GraspParams, physical_only: bool = False,
     asset = load_object(object_short, mesh=mesh)
     model, index = build_scene(hand, [asset])
     start = np.array([START_XY[0], START_XY[1], asset.rest_height + 1e-4])
-    quat = np.array([math.cos(p.yaw / 2), 0.0, 0.0, math.sin(p.yaw / 2)])
+    quat = yaw_quat(p.yaw)
     top = np.array([START_XY[0], START_XY[1], _top_height(asset)])
     qpos, pregrasp = scripted_qpos(model, hand, index.keypoint_site[0], top, p)
     keypoints = _keypoints(model, index.robot_qpos, index.keypoint_site, qpos)

@@ -65,6 +65,7 @@ import numpy as np
 from dexbench import paths
 from dexbench.assets.cache import sha256_file
 from dexbench.errors import AssetError, ReferenceFormatError
+from dexbench.geometry import quat_angle, quat_angles
 from dexbench.references.pickle_data import read_npy_array, read_npy_data
 from dexbench.references.reference import DEFAULT_FPS, Reference
 from dexbench.references.vividex import read_int, read_substeps
@@ -231,7 +232,9 @@ def _state(s0: Any, key: str, n_dof: int, src: str) -> np.ndarray:
 
 # ---------------------------------------------------------------------- kinematics
 def _quat_mat(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices of wxyz quaternions (..., 4) → (..., 3, 3)."""
+    """Rotation matrices of wxyz quaternions (..., 4) → (..., 3, 3), by SciPy: its rounding is not
+    that of either `dexbench.geometry` matrix (the imported object positions depend on it, and the
+    geometry module imports no SciPy), so this importer keeps it."""
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_quat(np.asarray(q).reshape(-1, 4), scalar_first=True).as_matrix().reshape(
@@ -282,8 +285,7 @@ def object_com(object_name: str, data_root: Path | str | None | Literal["auto"] 
 def _pregrasp_step(pos: np.ndarray, quat: np.ndarray) -> int:
     """Last frame before the object leaves frame 0 by > MOVE_POS_TOL or > MOVE_ROT_TOL."""
     d = np.linalg.norm(pos - pos[0], axis=-1)
-    dots = np.clip(np.abs(np.sum(quat * quat[0], axis=-1)), 0.0, 1.0)
-    ang = 2.0 * np.arccos(dots)
+    ang = quat_angles(quat, quat[0])
     moved = np.nonzero((d > MOVE_POS_TOL) | (ang > MOVE_ROT_TOL))[0]
     if moved.size == 0:
         return len(pos) - 1
@@ -382,7 +384,6 @@ def load_tcdm(
         obj_id = entry.object_id
         s0_pos, s0_quat = tcdm_object_pose(state[ADROIT_NQ:])
         s0_origin = s0_pos  # s_0 dofs place the body origin
-        dq = abs(float(np.dot(s0_quat, quat[0])))
         meta.update(
             articulated=False,
             com_m=com.tolist(),
@@ -390,7 +391,7 @@ def load_tcdm(
             s0_object_pos=s0_origin.tolist(),
             s0_object_quat=s0_quat.tolist(),
             s0_object_offset_m=float(np.linalg.norm(s0_origin - pos[0])),
-            s0_object_angle_deg=float(np.degrees(2 * np.arccos(min(dq, 1.0)))),
+            s0_object_angle_deg=float(np.degrees(quat_angle(s0_quat, quat[0]))),
         )
     notes.append("motion_planned velocity in the source repeats its positions; not used")
     meta["notes"] = "; ".join(notes)

@@ -12,16 +12,11 @@ import math
 
 import numpy as np
 
+from dexbench.geometry import quat_angle  # also the public name dexbench.rewards.position.quat_angle
 from dexbench.rewards.base import RewardModule, StepState, register_reward
 
 LIFT_THRESHOLD = 0.02  # m
 HAND_GATE = 0.01  # m
-
-
-def quat_angle(q1: np.ndarray, q2: np.ndarray) -> float:
-    """Rotation angle (rad, in [0, π]) between two unit quaternions (wxyz)."""
-    dot = abs(float(q1 @ q2))
-    return 2.0 * math.acos(min(1.0, dot))
 
 
 def position_reward(

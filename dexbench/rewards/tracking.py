@@ -15,9 +15,9 @@ import math
 
 import numpy as np
 
+from dexbench.geometry import quat_angle
 from dexbench.metrics.layout import KeypointLayout
 from dexbench.rewards.base import RewardModule, StepState, register_reward
-from dexbench.rewards.position import quat_angle
 
 WRIST = (0.1, 40.0)
 FINGERS = ((0.9, 100.0), (0.8, 90.0), (0.75, 80.0), (0.6, 60.0), (0.6, 60.0))

@@ -20,9 +20,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
+from dexbench.geometry import mj_quat_to_mat
 from dexbench.references.reference import Reference
 from dexbench.references.retarget import mirrored, source_keypoints
 from dexbench.references.segments import moves
@@ -47,12 +47,6 @@ class BimanualConfig:
     release_rise_m: float = RELEASE_RISE
     wait_offset_m: tuple[float, ...] = tuple(float(v) for v in WAIT_OFFSET)
     gate: TrackConfig = TrackConfig()
-
-
-def _mat(q: np.ndarray) -> np.ndarray:
-    out = np.empty(9)
-    mujoco.mju_quat2Mat(out, q)
-    return out.reshape(3, 3)
 
 
 def _both(right: np.ndarray, left: np.ndarray) -> np.ndarray:
@@ -88,9 +82,8 @@ def handover_reference(right_demo: Reference, base: Reference) -> Reference:
     # (mirrored) left-hand demonstration starts from; the left demo is moved there.
     down = np.array([end[0], end[1], l_pos[0, 2]])
     low_pos, low_quat = moves(end, q_end, [(down, l_quat[0], LOWER)])
-    R_end = _mat(q_end)
-    hand_low = np.stack([(r_kp[-1] - end) @ R_end @ _mat(q).T + p for p, q in zip(low_pos, low_quat,
-                                                                                   strict=True)])
+    R_end, R_low = mj_quat_to_mat(q_end), mj_quat_to_mat(low_quat)
+    hand_low = np.stack([(r_kp[-1] - end) @ R_end @ R.T + p for p, R in zip(low_pos, R_low, strict=True)])
     rise = np.linspace(0, RELEASE_RISE, RELEASE + 1)[1:, None, None] * np.array([0, 0, 1.0])
     hand_up = hand_low[-1] + rise
     shift = down - l_pos[0]

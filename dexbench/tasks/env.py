@@ -32,6 +32,7 @@ from dexbench.assets.hands import LINK_GROUPS, HandSpec
 from dexbench.assets.scene import scene_index, scene_spec
 from dexbench.contacts import Contacts, hand_object_contacts, hand_object_penetration
 from dexbench.errors import ActionError, ReferenceFormatError
+from dexbench.geometry import mj_quat_to_mat
 from dexbench.references.ref_contacts import CONTACT_THRESHOLD, surface_queries
 from dexbench.references.reference import Reference
 from dexbench.rewards import ComposedReward, StepState
@@ -369,9 +370,7 @@ class DexEnv(gym.Env):
     def _ref_contacts(self, f: int):
         s = self._ref_surface
         sel = s["distance"][f] < CONTACT_THRESHOLD
-        R = np.empty(9)
-        mujoco.mju_quat2Mat(R, self._ep_ref_quat[f, 0])
-        R = R.reshape(3, 3)
+        R = mj_quat_to_mat(self._ep_ref_quat[f, 0])
         n = int(sel.sum())
         return Contacts(s["point"][f][sel] @ R.T + self._ep_ref_pos[f, 0], s["normal"][f][sel] @ R.T,
                         np.ones(n), np.zeros((n, 3)), self._tip_links[sel], np.zeros(n, int))

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dexbench.geometry import axis_angle_quat, quat_mul
 from dexbench.metrics.pour import POUR_POS_TOL, POUR_TILT_TOL_DEG, pour_metrics, tilt_deg
-from dexbench.metrics.track import quat_mul as _quat_mul
-from dexbench.references.segments import append_object_motion, axis_angle_quat, lift_frame, moves
+from dexbench.references.segments import append_object_motion, lift_frame, moves
 from dexbench.tasks.family import EpisodeRecord, Family, FamilyHooks
 
 TARGET_OFFSET = (0.20, 0.05)  # m, target xy relative to the object's start, *choice*
@@ -33,7 +33,7 @@ def pour_reference(base, objects, hand):
     start = base.object_pos[0, 0]
     target = np.array([start[0] + TARGET_OFFSET[0], start[1] + TARGET_OFFSET[1], POUR_HEIGHT])
     q = base.object_quat[cut, 0]
-    tilted = _quat_mul(axis_angle_quat([0.0, 1.0, 0.0], POUR_TILT), q)
+    tilted = quat_mul(axis_angle_quat([0.0, 1.0, 0.0], POUR_TILT), q)
     pos, quat = moves(base.object_pos[cut, 0], q,
                       [(target, q, CARRY), (target, tilted, TILT), (target, tilted, HOLD)])
     return append_object_motion(base, cut, pos, quat, "pour: carry and tilt")

@@ -63,6 +63,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from dexbench.geometry import mj_quat_to_mat, quat_angle, quat_mul, yaw_quat
+
 START_VERSION = 1
 START_MODES = ("nominal", "object", "task", "task+object")
 DEFAULT_START = "object"
@@ -99,7 +101,7 @@ class Rigid:
 
     @property
     def quat(self) -> np.ndarray:
-        return np.array([math.cos(self.yaw / 2), 0.0, 0.0, math.sin(self.yaw / 2)])
+        return yaw_quat(self.yaw)
 
     @property
     def identity(self) -> bool:
@@ -113,15 +115,6 @@ class Rigid:
     def quats(self, q: np.ndarray) -> np.ndarray:
         """Moved orientations (..., 4) wxyz: q_yaw ⊗ q."""
         return quat_mul(self.quat, np.asarray(q, float))
-
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of wxyz quaternions, broadcasting over leading axes."""
-    aw, ax, ay, az = np.moveaxis(np.broadcast_to(a, np.broadcast_shapes(a.shape, b.shape)), -1, 0)
-    bw, bx, by, bz = np.moveaxis(np.broadcast_to(b, np.broadcast_shapes(a.shape, b.shape)), -1, 0)
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw],
-                    axis=-1)
 
 
 # ---------------------------------------------------------------------------- virtual mounts
@@ -282,9 +275,7 @@ def _collision_vertices(paths: tuple[str, ...]) -> np.ndarray:
 def lowest_point(asset: Any, pos: np.ndarray, quat: np.ndarray) -> float:
     """World z (m) of the lowest collision vertex of ``asset`` (an ObjectAsset) at pose (pos, quat)."""
     v = _collision_vertices(tuple(str(p) for p in asset.collision_meshes))
-    R = np.empty(9)
-    mujoco.mju_quat2Mat(R, np.asarray(quat, float))
-    return float((v @ R.reshape(3, 3)[2]).min() + pos[2])
+    return float((v @ mj_quat_to_mat(quat)[2]).min() + pos[2])
 
 
 def anchor_on_table(ref: Any, asset: Any) -> Any:
@@ -324,7 +315,7 @@ def settle_check(env: Any) -> dict[str, Any]:
     a = env.index.object_qpos[0]
     p0, q0 = env._ep_ref_pos[0, 0], env._ep_ref_quat[0, 0]
     drift = float(np.linalg.norm(d.qpos[a:a + 3] - p0))
-    turn = math.degrees(2 * math.acos(min(1.0, abs(float(d.qpos[a + 3:a + 7] @ q0)))))
+    turn = math.degrees(quat_angle(d.qpos[a + 3:a + 7], q0))
     return {"drift_cm": 100 * drift, "turn_deg": turn,
             "rests": drift <= SETTLE_DRIFT and turn <= SETTLE_TURN,
             "anchor_dz_cm": 100 * float(env.reference.meta.get("anchor_dz", 0.0))}

@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from dexbench.errors import MenagerieUnavailable
+from dexbench.geometry import mj_quat_to_mat
 
 MOUNT_JOINTS = ("mount_x", "mount_y", "mount_z", "mount_rx", "mount_ry", "mount_rz")
 HOME_WRIST = (0.0, -0.27, 0.2)  # m, world: the Adroit palm keypoint at its zero pose
@@ -139,9 +140,7 @@ def mounted(xml: Path, root: str, wrist: tuple[str, tuple[float, float, float]],
     rid = probe.body(root).id
     root_pos, root_mat = data.xpos[rid].copy(), data.xmat[rid].reshape(3, 3).copy()
 
-    to_mount = np.empty(9)
-    mujoco.mju_quat2Mat(to_mount, np.asarray(hand_to_mount, float))
-    to_mount = to_mount.reshape(3, 3)
+    to_mount = mj_quat_to_mat(hand_to_mount)
     new_mat = to_mount @ root_mat
     quat = np.empty(4)
     mujoco.mju_mat2Quat(quat, new_mat.ravel())
