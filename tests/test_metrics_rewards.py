@@ -47,6 +47,16 @@ def test_grasp_contact_needs_thumb_and_finger():
     assert grasp_contact([0, 1, 0, 0, 1, 0])
     assert not grasp_contact([1, 1, 0, 0, 0, 0])  # palm does not count as a finger
     assert not grasp_contact([0, 0, 1, 1, 1, 1])
+    # one copy of the rule, batched: the metrics, the Conveyor reward and its failure rule share it
+    import dexbench.metrics.conveyor as mc
+    import dexbench.metrics.layout as layout
+    import dexbench.rewards.conveyor as rc
+    import dexbench.tasks.conveyor as tc
+
+    assert grasp_contact is layout.grasp_contact is mc.grasp_contact is rc.grasp_contact \
+        is tc.grasp_contact
+    batch = np.array([[0, 1, 0, 0, 1, 0], [1, 1, 0, 0, 0, 0], [0, 1, 1, 1, 1, 1]], bool)
+    np.testing.assert_array_equal(grasp_contact(batch), [True, False, True])
 
 
 def test_quat_angle():

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dexbench.metrics.layout import grasp_contact
+
 HOLD_RADIUS = 0.02  # m, Source 004 [V]
 LIFT_MIN = 0.01  # m above the start height (the object rests on the belt at the start), *choice*
 
@@ -33,12 +35,6 @@ def gripper_point(fingertips: np.ndarray) -> np.ndarray:
     if tips.shape[-2] < 2:
         return tips[..., 0, :]
     return 0.5 * (tips[..., 0, :] + tips[..., 1:, :].mean(axis=-2))
-
-
-def grasp_contact(finger_contact: np.ndarray) -> np.ndarray:
-    """(...,) thumb and at least one other finger touch the object; groups (palm, thumb, ...)."""
-    fc = np.asarray(finger_contact, dtype=bool)
-    return fc[..., 1] & fc[..., 2:].any(axis=-1)
 
 
 def held(object_pos: np.ndarray, gripper: np.ndarray, lift: np.ndarray,

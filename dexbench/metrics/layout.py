@@ -63,3 +63,11 @@ class KeypointLayout:
     def of_hand(self, h: int) -> np.ndarray:
         """Indices of hand ``h``'s keypoints (its wrist first)."""
         return np.flatnonzero(np.asarray(self.hand) == h)
+
+
+def grasp_contact(finger_contact: np.ndarray) -> np.ndarray:
+    """(...,) bool: the thumb and at least one other finger touch the object, from per-link-group
+    contact flags (..., 6) in `LINK_GROUPS` order (palm, thumb, index, ...). The one copy of the
+    rule (ViViDex's contact condition, SPEC §4) that the metrics, rewards and rules share."""
+    fc = np.asarray(finger_contact, dtype=bool)
+    return fc[..., 1] & fc[..., 2:].any(axis=-1)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from dexbench.metrics.horizon import POSITION_CAP, pad_to_horizon
+from dexbench.metrics.layout import grasp_contact
 
 SR10_THRESHOLD = 0.10  # m
 SR3_THRESHOLD = 0.03  # m
@@ -26,12 +27,6 @@ SR_H_THRESHOLD = 0.05  # m
 def success(final_object_pos: np.ndarray, goal: np.ndarray, threshold: float) -> bool:
     """Final object–goal distance below ``threshold`` (m)."""
     return bool(np.linalg.norm(np.asarray(final_object_pos) - np.asarray(goal)) < threshold)
-
-
-def grasp_contact(finger_contact: np.ndarray) -> bool:
-    """Thumb and at least one other finger in contact; groups (palm, thumb, index, ...)."""
-    fc = np.asarray(finger_contact, dtype=bool)
-    return bool(fc[1] and fc[2:].any())
 
 
 def object_errors(object_pos: np.ndarray, ref_object_pos: np.ndarray) -> np.ndarray:
@@ -74,7 +69,7 @@ def relocate_metrics(
     e_h = pad_to_horizon(hand_errors(fingertips, ref_fingertips), horizon, POSITION_CAP)
     e_o, e_h = e_o[manipulation], e_h[manipulation]
     final = np.asarray(object_pos)[-1]
-    contact = grasp_contact(final_finger_contact)
+    contact = bool(grasp_contact(final_finger_contact))
     sr10 = not failed and success(final, goal, SR10_THRESHOLD)
     sr3 = not failed and success(final, goal, SR3_THRESHOLD)
 
@@ -99,5 +94,5 @@ def relocate_success_now(final_object_pos: np.ndarray, goal: np.ndarray,
     """The Relocate headline (``SR10_contact``) of the current frame: object within 10 cm of the
     goal, thumb + another finger touching it, no failure. On an episode's last frame it is the
     episode's ``SR10_contact``."""
-    return (not failed) and success(final_object_pos, goal, SR10_THRESHOLD) and grasp_contact(
-        finger_contact)
+    return (not failed) and success(final_object_pos, goal, SR10_THRESHOLD) and bool(
+        grasp_contact(finger_contact))

@@ -29,9 +29,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from dexbench.metrics.conveyor import HOLD_RADIUS, LIFT_MIN
+from dexbench.metrics.layout import grasp_contact
 from dexbench.rewards.base import RewardModule, StepState, register_reward
 
 APPROACH_WEIGHT = 1000.0  # per m of progress, Source 004 [U]
@@ -76,9 +75,8 @@ class ConveyorReward(RewardModule):
 
     def __call__(self, ctx: StepState) -> tuple[float, dict[str, float]]:
         d = _gripper_distance(ctx)
-        fc = ctx.finger_contact
-        is_held = bool(d <= HOLD_RADIUS and ctx.object_lift >= LIFT_MIN and fc[1]
-                       and np.any(fc[2:]))
+        is_held = bool(d <= HOLD_RADIUS and ctx.object_lift >= LIFT_MIN
+                       and grasp_contact(ctx.finger_contact))
         first = is_held and not self._grasped
         self._grasped = self._grasped or is_held
         terms = conveyor_terms(self._d_prev, d, is_held, first, ctx.step,

@@ -63,6 +63,7 @@ import trimesh
 
 from dexbench.assets.scene import TIMESTEP, build_scene
 from dexbench.metrics.conveyor import HOLD_RADIUS, LIFT_MIN, conveyor_metrics, gripper_point, held
+from dexbench.metrics.layout import grasp_contact
 from dexbench.references.reference import Reference
 from dexbench.rewards.conveyor import EPISODE_STEPS
 from dexbench.tasks.env import N_SUBSTEPS
@@ -292,7 +293,7 @@ def conveyor_failure(state) -> np.ndarray | str | None:
     x = state.extra
     pos = np.asarray(state.objects_pos)[..., 0, :]
     fc = np.asarray(state.finger_contact)
-    grasped = fc[..., 1] & fc[..., 2:].any(axis=-1) & ~np.asarray(x["object_belt_contact"])
+    grasped = grasp_contact(fc) & ~np.asarray(x["object_belt_contact"])
     off = (np.abs(pos[..., 1] - BELT_Y) > BELT_HALF_WIDTH) | (pos[..., 2] < BELT_TOP)
     reason = np.where(np.asarray(x["arm_belt_contact"]), FAILURES[0],
                       np.where(grasped, "", np.where(pos[..., 0] > REGION_X1, FAILURES[1],
