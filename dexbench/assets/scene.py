@@ -15,8 +15,8 @@ import trimesh
 
 from dexbench.assets.hands.spec import HandSpec
 from dexbench.assets.objects.asset import mass_properties
+from dexbench.timing import TIMESTEP
 
-TIMESTEP = 0.0025  # s
 #: Solver settings of the project that produced the DexYCB-derived references (shared/README).
 SOLVER_ITERATIONS = 20
 NOSLIP_ITERATIONS = 20

@@ -42,8 +42,7 @@ from dexbench.evaluation.summary import (
     success_keys,
     summarise,
 )
-
-CONTROL_HZ = 40
+from dexbench.timing import CONTROL_HZ
 
 
 def normalise_task_ids(task_ids: Iterable[str]) -> list[str]:

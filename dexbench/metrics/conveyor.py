@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from dexbench.metrics.layout import grasp_contact
+from dexbench.timing import CONTROL_DT
 
 HOLD_RADIUS = 0.02  # m, Source 004 [V]
 LIFT_MIN = 0.01  # m above the start height (the object rests on the belt at the start), *choice*
@@ -53,7 +54,7 @@ def conveyor_metrics(
     finger_contact: np.ndarray,
     arm_object_contact: np.ndarray,
     failed: bool = False,
-    dt: float = 0.025,
+    dt: float = CONTROL_DT,
 ) -> dict[str, float]:
     """Success and its parts for one episode of N frames (frame 0 = the reset state).
 

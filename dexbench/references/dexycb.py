@@ -49,13 +49,14 @@ import numpy as np
 
 from dexbench.errors import AssetError, ReferenceFormatError
 from dexbench.references.reference import N_HUMAN_KEYPOINTS, Reference
+from dexbench.timing import FPS
 
 log = logging.getLogger(__name__)
 
 SOURCE = "dexycb"
 LICENSE = "CC BY-NC 4.0 (DexYCB)"
 ORIGINAL_FPS = 30.0  # Hz, DexYCB capture rate
-DEFAULT_FPS = 40.0  # Hz, DexBench control rate
+DEFAULT_FPS = FPS  # Hz, DexBench control rate
 CONTACT_MARGIN_M = 0.01  # *choice*: keypoint within 1 cm of the grasped object's bounding box
 MOTION_ONSET_M = 0.005  # *choice*: grasped object moved more than 5 mm from its start
 ROTATION_TOL = 1e-2  # max |RᵀR − I| entry accepted for a rotation block

@@ -28,10 +28,11 @@ from typing import Any, NoReturn
 import numpy as np
 
 from dexbench.errors import ReferenceFormatError
+from dexbench.timing import FPS
 
 FORMAT_VERSION = 1
 SUPPORTED_FORMAT_VERSIONS = (1,)
-DEFAULT_FPS = 40.0
+DEFAULT_FPS = FPS  # Hz, the control rate
 HAND_SIDES = ("right", "left")
 QUAT_NORM_TOL = 1e-3
 #: The largest |coordinate| (m) of a position or keypoint: a scene is a table top, so a

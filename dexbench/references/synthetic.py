@@ -28,10 +28,10 @@ import numpy as np
 
 from dexbench.geometry import yaw_quat
 from dexbench.references.reference import Reference
+from dexbench.timing import FPS
 
 GENERATOR_VERSION = 2
 MIN_CARRY = 0.8  # fraction of the intended carry a played grasp must achieve to count as physical
-FPS = 40.0
 START_XY = (0.0, 0.0)  # m, object start on the table (the Adroit relocate start)
 APPROACH, CLOSE, CARRY, HOLD = 16, 14, 40, 14  # frames
 APPROACH_HEIGHT = 0.12  # m, palm starts this far above its grasp pose

@@ -61,18 +61,17 @@ import mujoco
 import numpy as np
 import trimesh
 
-from dexbench.assets.scene import TIMESTEP, build_scene
+from dexbench.assets.scene import build_scene
 from dexbench.metrics.conveyor import HOLD_RADIUS, LIFT_MIN, conveyor_metrics, gripper_point, held
 from dexbench.metrics.layout import grasp_contact
 from dexbench.references.reference import Reference
 from dexbench.rewards.conveyor import EPISODE_STEPS
-from dexbench.tasks.env import N_SUBSTEPS
 from dexbench.tasks.family import EpisodeRecord, Family, FamilyHooks
+from dexbench.timing import CONTROL_DT
 
 SPEED_RANGE = (0.05, 0.083)  # m/s, Source 004: 3–5 m/min [D]
 NOMINAL_SPEED = 0.5 * (SPEED_RANGE[0] + SPEED_RANGE[1])  # m/s, the reference track
 EPISODE_S = 14.0  # s, Source 004's T [V]
-CONTROL_DT = TIMESTEP * N_SUBSTEPS  # 0.025 s
 assert EPISODE_STEPS == round(EPISODE_S / CONTROL_DT)
 REGION_CENTER = (0.0, 0.0)  # m, table centre
 REGION_HALF = (0.35, 0.15)  # m, Source 004's P = 0.7 m × 0.3 m [V]

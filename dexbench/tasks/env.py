@@ -43,8 +43,8 @@ from dexbench.tasks.family import (  # noqa: F401 (FAILURE_DISTANCE: re-exported
     Family,
     hand_reference_frozen,
 )
+from dexbench.timing import N_SUBSTEPS
 
-N_SUBSTEPS = 10
 RESIDUAL_SCALE = 0.1  # *choice*: residual actions span ±10 % of each control range
 SETTLE_STEPS = 40  # physics steps (0.1 s) that let the object settle at reset, hand held
 ENV_VERSION = 2

@@ -14,6 +14,7 @@ import numpy as np
 from dexbench.metrics.horizon import POSITION_CAP
 from dexbench.metrics.layout import KeypointLayout
 from dexbench.references.reference import Reference
+from dexbench.timing import CONTROL_DT
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,7 @@ class EpisodeRecord:
     start_object_pos: np.ndarray  # (K, 3)
     failed: bool = False  # ended early by a failure (object off track, physics error)
     object_points: tuple = ()  # per object, (P, 3) fixed surface samples in its frame (m)
-    dt: float = 0.025  # s per frame
+    dt: float = CONTROL_DT  # s per frame
     n_hands: int = 1  # keypoints stack this many hands (wrist first in each)
     object_meshes: tuple = ()  # per object, its visual mesh file (str), for shape-aware metrics
     n_frames: int | None = None  # frames of the whole horizon (horizon + 1); None: N

@@ -69,6 +69,7 @@ def _stored(store: Path) -> int:
         return 0
 
 
+@pytest.mark.slow  # two real 2-worker evaluations (~10 s each of both cores): CI's slow step
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_killing_the_parent_leaves_no_worker_alive(tmp_path, sig):
     proc, store = _start(tmp_path)
