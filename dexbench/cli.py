@@ -155,24 +155,22 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} < 1: run at least one episode")
-    return value
+def _int_at_least(minimum: int, why: str):
+    """An argparse type: an integer >= ``minimum`` (``why`` says what the bound is for)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value} < {minimum}: {why}")
+        return value
+
+    return parse
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value} < 0: seeds are integers >= 0")
-    return value
+_positive_int = _int_at_least(1, "run at least one episode")
+_seed = _int_at_least(0, "seeds are integers >= 0")
 
 
 def _positive_float(text: str) -> float:
