@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parent.parent / "dexbench"
 
 #: Bottom first. A module may import its own layer and the layers below it.
 LAYERS = (
-    ("__init__", "errors", "paths", "task_id", "timing", "geometry", "metrics", "grasp", "contacts"),
+    ("__init__", "errors", "paths", "task_id", "timing", "geometry", "metrics", "wrench", "contacts"),
     ("rewards",),
     ("assets",),
     ("references",),

@@ -8,7 +8,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from dexbench.grasp import primitive_wrenches, support_directions
 from dexbench.rewards import REWARDS, ComposedReward
 from dexbench.rewards.compose import _load_modules
 from dexbench.rewards.contact import (
@@ -18,6 +17,7 @@ from dexbench.rewards.contact import (
     force_closure_reward,
     wrench_support_terms,
 )
+from dexbench.wrench import primitive_wrenches, support_directions
 
 
 def test_contact_forces_hold_the_object_up():

@@ -1,7 +1,7 @@
 """Contact rewards (SPEC §5): ``contact_force`` (ManipTrans), ``wrench_support`` (CHORD) and
 ``force_closure`` (GenHand / CHORD's fallback). Pure functions over arrays plus thin modules.
 
-Grasp geometry (`dexbench.grasp`): point contacts with Coulomb friction, μ = 0.5, cones linearised
+Grasp geometry (`dexbench.wrench`): point contacts with Coulomb friction, μ = 0.5, cones linearised
 with d = 8 edges of unit normal force, torques about the object's centre of mass divided by its
 bounding radius, support taken over 64 fixed unit directions plus the 12 ±axes of wrench space.
 Forces are in N, positions in m, world frame.
@@ -14,8 +14,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from dexbench.grasp import MU, N_EDGES, ferrari_canny, primitive_wrenches, support, support_directions
 from dexbench.rewards.base import RewardModule, StepState, register_reward
+from dexbench.wrench import MU, N_EDGES, ferrari_canny, primitive_wrenches, support, support_directions
 
 FORCE_RAMP = (0.03, 0.01)  # m: w_f = clip((0.03 − d_f) / 0.01, 0, 1) (ManipTrans code, §C2)
 BETA, V = 0.2, 1.0  # CHORD band half-width and temperature (*choice*, SPEC §5)

@@ -19,7 +19,7 @@ from dexbench.tasks.options import check_env_options
 FAMILY_MODULES = {
     "Relocate": "dexbench.tasks.relocate:RELOCATE",
     "Track": "dexbench.tasks.track:TRACK",
-    "Grasp": "dexbench.tasks.grasp:GRASP",
+    "Grasp": "dexbench.tasks.grasp_hold:GRASP",
     "Pour": "dexbench.tasks.pour:POUR",
     "PlaceInside": "dexbench.tasks.place_inside:PLACE_INSIDE",
     "Conveyor": "dexbench.tasks.conveyor:CONVEYOR",

@@ -1,4 +1,4 @@
-"""Grasp analysis (dexbench.grasp) against hand-computed cases.
+"""Grasp analysis (dexbench.wrench) against hand-computed cases.
 
 Model under test: point contacts, linearised Coulomb cone (μ = 0.5, d = 8 edges with normal
 component 1), torques about the COM divided by L, optional soft-finger spin generators.
@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from dexbench import grasp as g
+from dexbench import wrench as g
 
 ORIGIN = np.zeros(3)
 # Antipodal pinch on the unit sphere: contacts at ±x, inward normals ∓x.

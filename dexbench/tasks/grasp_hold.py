@@ -9,7 +9,7 @@ Grasp quality at the last frame, from the hand–object contacts only (the table
 count): ``wrench_residual`` — the net wrench of the hand's contacts plus gravity, normalised by m·g
 and the bounding radius, capped at 1.0 = no support (an untouched object scores 1.0, the worst;
 ``wrench_residual_raw`` uncapped; contact torques include torsional friction); ``Q1`` — the
-Ferrari–Canny ε of the hand's contact points and normals (`dexbench.grasp.ferrari_canny`: hard
+Ferrari–Canny ε of the hand's contact points and normals (`dexbench.wrench.ferrari_canny`: hard
 fingers, the contacts' own sliding μ, 8 cone edges, torques over the bounding radius; 0 without
 force closure or contact); ``penetration_final_mm`` / ``penetration_max_mm`` — the deepest
 hand–object penetration (from MuJoCo contact ``dist`` < 0, in mm) at the last valid frame and over
@@ -25,7 +25,6 @@ import mujoco
 import numpy as np
 
 from dexbench.contacts import hand_object_contacts
-from dexbench.grasp import ferrari_canny
 from dexbench.metrics.grasp_hold import (
     HOLD_DRIFT,
     HOLD_SECONDS,
@@ -39,6 +38,7 @@ from dexbench.metrics.grasp_hold import (
 )
 from dexbench.references.segments import append_object_motion, lift_frame, moves
 from dexbench.tasks.family import EpisodeRecord, Family, FamilyHooks
+from dexbench.wrench import ferrari_canny
 
 LIFT_TO = 0.10  # m above the start, *choice*
 LIFT_FRAMES = 20
@@ -110,7 +110,7 @@ def hand_q1(env, k: int = 0) -> float:
     """Ferrari–Canny Q1 of the hand's contacts on object ``k`` now (0 without contact): hard-finger
     point contacts at MuJoCo's contact points and normals, with the smallest sliding friction
     coefficient MuJoCo uses for them (Adroit on the objects: 1.0), torques over the object's
-    bounding radius (`dexbench.grasp.ferrari_canny`)."""
+    bounding radius (`dexbench.wrench.ferrari_canny`)."""
     m, d, idx = env.model, env.data, env.index
     c = hand_object_contacts(m, d, idx.geom_link, idx.geom_object).on(k)
     if len(c) == 0:
