@@ -174,15 +174,8 @@ class DexEnv(gym.Env):
         self.reward_fn = ComposedReward(self.reward_spec)
         self.n_substeps = N_SUBSTEPS
 
-        _route_mujoco_warnings()
-        self._spec = scene_spec(task.hand, task.objects, task.family.scene)
-        self.model = self._spec.compile()
-        self.index = scene_index(self.model, task.hand, len(task.objects))
-        if task.family.passive_actuators:  # the scene's own drives (a belt) are not the policy's
-            passive = [self.model.actuator(name).id for name in task.family.passive_actuators]
-            self.index.actuators = self.index.actuators[~np.isin(self.index.actuators, passive)]
+        self._build_scene(task)
         self._fingerprint: str | None = None
-        self.data = mujoco.MjData(self.model)
         self.control_dt = self.model.opt.timestep * self.n_substeps
         self._renderer = None
         self._prepare_reference()
@@ -193,6 +186,27 @@ class DexEnv(gym.Env):
             if self.start in ("task", "task+object") else None
         #: what the last reset drew: mode, draws tried, yaw/shift, object placement (before settling)
         self.start_draw: dict = {"mode": "nominal"}
+        self._prepare_indices(task)
+        self.episode_params: dict = {}  # what the family drew for this episode (FamilyHooks)
+        self._extra: dict = {}
+        #: the family's run-time behaviour (`FamilyHooks`): made last, from the public views
+        self.hooks = task.family.hooks(self)
+
+    def _build_scene(self, task: Task) -> None:
+        """Compile the task's scene (``model``, ``data``, ``index``); a family's passive drives
+        (a conveyor belt) are left out of the policy's actuators."""
+        _route_mujoco_warnings()
+        self._spec = scene_spec(task.hand, task.objects, task.family.scene)
+        self.model = self._spec.compile()
+        self.index = scene_index(self.model, task.hand, len(task.objects))
+        if task.family.passive_actuators:
+            passive = [self.model.actuator(name).id for name in task.family.passive_actuators]
+            self.index.actuators = self.index.actuators[~np.isin(self.index.actuators, passive)]
+        self.data = mujoco.MjData(self.model)
+
+    def _prepare_indices(self, task: Task) -> None:
+        """The index arrays the per-step reads use: object qpos/qvel slices, each geom's contact
+        group, and the keypoint layout (one or two hands, each wrist first)."""
         idx = self.index
         self._opos_idx = np.array([[a + i for i in range(3)] for a in idx.object_qpos])
         self._oquat_idx = np.array([[a + 3 + i for i in range(4)] for a in idx.object_qpos])
@@ -200,7 +214,6 @@ class DexEnv(gym.Env):
         self._contact_code = idx.geom_link.copy()
         self._contact_code[idx.table_geom] = _TABLE
         self._on_object0 = idx.geom_object == 0
-        # Keypoints stack one or two hands, each wrist first: info splits wrists and fingertips.
         self.keypoint_layout = task.hand.keypoint_layout()
         wrists = self.keypoint_layout.wrists
         self._wrist_idx = int(wrists[0]) if len(wrists) == 1 else wrists
@@ -209,10 +222,6 @@ class DexEnv(gym.Env):
         self._on_object0_list = self._on_object0.tolist()
         self._contact_code_list = self._contact_code.tolist()
         self._no_contact = np.zeros(_N_GROUPS, dtype=bool)
-        self.episode_params: dict = {}  # what the family drew for this episode (FamilyHooks)
-        self._extra: dict = {}
-        #: the family's run-time behaviour (`FamilyHooks`): made last, from the public views
-        self.hooks = task.family.hooks(self)
 
     # ------------------------------------------------------------------ public views
     @property
@@ -591,6 +600,31 @@ class DexEnv(gym.Env):
     def step(self, action):
         if self._done:
             raise RuntimeError(f"{self.task_id}: step() after the episode ended; call reset()")
+        ctrl = self._control(self._checked_action(action), self._k)
+        physics_error = self._advance(ctrl)
+        k = self._k
+        self._read()
+        ctx = self._step_state(k)
+        self._last_ctx = ctx
+        reward, terms = self.reward_fn(ctx)
+        if physics_error is None:  # the restored start state is not a frame of the episode
+            self._record(k)
+        else:
+            self._physics_error = True
+        reason = "physics_error" if physics_error else self.hooks.failure(ctx)
+        terminated = reason is not None
+        truncated = (not terminated) and k >= self.horizon
+        extra: dict = {"reward_terms": terms}
+        if physics_error is not None:
+            extra["physics_error"] = physics_error
+            reward = 0.0
+        if terminated or truncated:
+            self._end_episode(terminated, reason, extra)
+        return self._observation(k), float(reward), terminated, truncated, self._info(ctx, extra)
+
+    def _checked_action(self, action) -> np.ndarray:
+        """The action as float64 in [-1, 1]; `ActionError` naming the fix for a wrong dtype,
+        shape, NaN or inf."""
         a = np.asarray(action)
         if a.dtype.kind not in "fiu":  # bool, complex, strings, objects: not an action
             raise ActionError(
@@ -608,22 +642,26 @@ class DexEnv(gym.Env):
                 f"{self.task_id}: action contains NaN or inf at indices "
                 f"{np.flatnonzero(~np.isfinite(a)).tolist()}: send finite values in [-1, 1]"
             )
-        a = np.minimum(np.maximum(a, -1.0), 1.0)
-        k = self._k
+        return np.minimum(np.maximum(a, -1.0), 1.0)
+
+    def _control(self, a: np.ndarray, k: int) -> np.ndarray:
+        """Actuator controls for a normalised action at step ``k`` (absolute: the control range;
+        residual: the next reference target plus a scaled offset, clipped to the range)."""
         if self.action_mode == "absolute":
-            ctrl = self._ctrl_mid + a * self._ctrl_half
-        else:
-            base = self.ref_targets[min(k + 1, self.horizon)]
-            ctrl = np.clip(base + RESIDUAL_SCALE * a * self._ctrl_half, self._ctrl_lo,
-                           self._ctrl_hi)
+            return self._ctrl_mid + a * self._ctrl_half
+        base = self.ref_targets[min(k + 1, self.horizon)]
+        return np.clip(base + RESIDUAL_SCALE * a * self._ctrl_half, self._ctrl_lo, self._ctrl_hi)
+
+    def _advance(self, ctrl: np.ndarray) -> str | None:
+        """One control step of physics (``n_substeps`` MuJoCo steps); the physics-error message,
+        or None. MuJoCo resets the data itself on a bad position/velocity/acceleration and warns;
+        the start state is then restored (it is not a frame of the episode)."""
         d = self.data
         d.ctrl[self.index.actuators] = ctrl
         nwarn = d.warning.number[_BAD_STATE].tolist()
         mujoco.mj_step(self.model, d, nstep=self.n_substeps)
-        k += 1
-        self._k = k
+        self._k = k = self._k + 1
         physics_error = None
-        # MuJoCo resets the data itself on a bad position/velocity/acceleration and warns.
         if d.warning.number[_BAD_STATE].tolist() != nwarn:
             physics_error = (
                 f"physics became unstable at step {k} (non-finite or bad accelerations); the "
@@ -631,34 +669,21 @@ class DexEnv(gym.Env):
             )
             mujoco.mj_setState(self.model, d, self._state0, mujoco.mjtState.mjSTATE_INTEGRATION)
             mujoco.mj_forward(self.model, d)
-        if self.teleport_object:
+        if self.teleport_object:  # the oracle's privileged mode: objects follow the reference
             f = min(k, self.horizon)
             for j in range(len(self.task.objects)):
                 self._set_object_pose(j, self._ep_ref_pos[f, j], self._ep_ref_quat[f, j])
             d.qvel[self._ovel_idx] = 0.0
             mujoco.mj_forward(self.model, d)
-        self._read()
-        ctx = self._step_state(k)
-        self._last_ctx = ctx
-        reward, terms = self.reward_fn(ctx)
-        if physics_error is None:  # the restored start state is not a frame of the episode
-            self._record(k)
-        else:
-            self._physics_error = True
-        reason = "physics_error" if physics_error else self.hooks.failure(ctx)
-        terminated = reason is not None
-        truncated = (not terminated) and k >= self.horizon
-        extra: dict = {"reward_terms": terms}
-        if physics_error is not None:
-            extra["physics_error"] = physics_error
-            reward = 0.0
-        if terminated or truncated:
-            self._done = True
-            self._failed = terminated
-            extra["episode_metrics"] = metrics = self.episode_metrics()
-            extra["is_success"] = bool(metrics.get(self.family.success_key) == 1.0)
-            extra["terminated_reason"] = reason or "horizon"
-        return self._observation(k), float(reward), terminated, truncated, self._info(ctx, extra)
+        return physics_error
+
+    def _end_episode(self, terminated: bool, reason: str | None, extra: dict) -> None:
+        """Close the episode: its metrics, headline success and reason go into ``extra``."""
+        self._done = True
+        self._failed = terminated
+        extra["episode_metrics"] = metrics = self.episode_metrics()
+        extra["is_success"] = bool(metrics.get(self.family.success_key) == 1.0)
+        extra["terminated_reason"] = reason or "horizon"
 
     def _info(self, ctx: StepState, extra: dict) -> dict:
         tips, wrist = self._tip_idx, self._wrist_idx
