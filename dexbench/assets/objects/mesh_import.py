@@ -101,6 +101,28 @@ def _source_stamp(files: list[Path]) -> list[tuple[str, int, int]]:
     return stamps
 
 
+def _collision_mode(src_dir: Path, collision: str) -> tuple[str, list[Path]]:
+    """The collision source (``"contact"`` pieces or ``"coacd"``) and the pieces to use
+    (``collision`` already checked)."""
+    contacts = contact_piece_files(src_dir)
+    if collision == "contact" and not contacts:
+        raise AssetError(f"no contact*.stl pieces in {src_dir}: use collision='coacd' or 'auto'")
+    mode = "contact" if collision == "contact" or (collision == "auto" and contacts) else "coacd"
+    return mode, contacts if mode == "contact" else []
+
+
+def _convex_pieces(files: list[Path]) -> list[trimesh.Trimesh]:
+    """The convex hull of each ``contact*.stl`` piece (`AssetError` naming an unreadable one)."""
+    pieces = []
+    for f in files:
+        try:
+            piece = trimesh.load(f, force="mesh")
+        except Exception as exc:
+            raise AssetError(f"cannot read {f} ({exc}): replace or delete it") from exc
+        pieces.append(trimesh.convex.convex_hull(piece.vertices))
+    return pieces
+
+
 def import_ycb_mesh(
     src_dir: Path,
     info: ObjectInfo,
@@ -120,17 +142,13 @@ def import_ycb_mesh(
     obj = src_dir / "textured.obj"
     if not obj.is_file():
         read_textured_obj(obj)  # raises the AssetError
-    contacts = contact_piece_files(src_dir)
-    if collision == "contact" and not contacts:
-        raise AssetError(f"no contact*.stl pieces in {src_dir}: use collision='coacd' or 'auto'")
-    mode = "contact" if collision == "contact" or (collision == "auto" and contacts) else "coacd"
-    used = [obj] + (contacts if mode == "contact" else [])
+    mode, contacts = _collision_mode(src_dir, collision)
     key = {
         "kind": "ycb",
         "importer": IMPORTER_VERSION,
         "object": info.ycb_name,
         "path": str(src_dir),
-        "files": _source_stamp(used),
+        "files": _source_stamp([obj, *contacts]),
         "density": None if density is None else float(density),
         "collision": mode,
         "visual_faces": VISUAL_FACES,
@@ -142,29 +160,12 @@ def import_ycb_mesh(
         full = read_textured_obj(obj)
         volume = mesh_volume(full)
         visual = decimate(full)
-        if mode == "contact":
-            pieces = []
-            for f in contacts:
-                try:
-                    piece = trimesh.load(f, force="mesh")
-                except Exception as exc:
-                    raise AssetError(f"cannot read {f} ({exc}): replace or delete it") from exc
-                pieces.append(trimesh.convex.convex_hull(piece.vertices))
-        else:
-            pieces = coacd_pieces(visual)
-        return write_entry(
-            tmp,
-            source="ycb",
-            visual=visual,
-            pieces=pieces,
-            mass=info.mass_kg if density is None else density * volume,
-            extra={
-                "object": info.id,
-                "volume": volume,
-                "density": None if density is None else float(density),
-                "build_seconds": time.perf_counter() - t0,
-            },
-        )
+        pieces = _convex_pieces(contacts) if mode == "contact" else coacd_pieces(visual)
+        extra = {"object": info.id, "volume": volume,
+                 "density": None if density is None else float(density),
+                 "build_seconds": time.perf_counter() - t0}
+        return write_entry(tmp, source="ycb", visual=visual, pieces=pieces,
+                           mass=info.mass_kg if density is None else density * volume, extra=extra)
 
     entry, manifest = build_once("objects", key, build)
     return asset_from_entry(info, entry, manifest)
