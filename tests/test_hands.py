@@ -9,6 +9,7 @@ import pytest
 
 from dexbench.assets.actuation import ActuatorMap
 from dexbench.assets.hands import get_hand
+from dexbench.assets.hands.spec import drop_sensors_and_actuators
 from dexbench.assets.scene import build_scene
 from dexbench.errors import AssetError, UnknownTaskError
 from dexbench.registry import DEXTEROUS_HANDS as HAND_NAMES
@@ -291,3 +292,13 @@ def test_list_marks_and_filters_the_ids_that_need_menagerie(capsys):
     pip_only = capsys.readouterr().out.split()
     assert pip_only and all(t.endswith(("-v1",)) and not any(
         h in t for h in ("shadow", "allegro", "leap", "robotiq")) for t in pip_only)
+
+
+def test_drop_sensors_and_actuators_leaves_none():
+    """Adroit and Panda share this one step: their own drives and sensors go, the rest stays."""
+    spec = mujoco.MjSpec.from_string(
+        "<mujoco><worldbody><body><joint name='j'/><geom size='.1'/></body></worldbody>"
+        "<actuator><motor joint='j'/></actuator><sensor><jointpos joint='j'/></sensor></mujoco>")
+    drop_sensors_and_actuators(spec)
+    model = spec.compile()
+    assert (model.nu, model.nsensor, model.njnt) == (0, 0, 1)

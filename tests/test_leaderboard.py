@@ -408,12 +408,17 @@ def test_committed_submissions_with_provenance_validate_without_envs_or_data(tmp
             f"r = build({str(root)!r}); "
             "print(sorted((s.suite, s.entry) for s in r.accepted)); "
             "print(r.rejected); print('mujoco' in sys.modules)")
+    accepted, rejected, mujoco = _fresh_interpreter_lines(code, tmp_path)
+    assert accepted == str(sorted(entries)) and rejected == "[]" and mujoco == "False"
+
+
+def _fresh_interpreter_lines(code: str, cwd) -> list[str]:
+    """The output lines of ``code`` run in a fresh interpreter with no data root."""
     env = {**os.environ, "DEXBENCH_DATA": "", "PYTHONPATH": str(CODE)}
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                          timeout=120, cwd=tmp_path)
+                          timeout=120, cwd=cwd)
     assert proc.returncode == 0, proc.stderr
-    accepted, rejected, mujoco = proc.stdout.strip().splitlines()
-    assert accepted == str(sorted(entries)) and rejected == "[]" and mujoco == "False"
+    return proc.stdout.strip().splitlines()
 
 
 # ---------------------------------------------------------------- the committed leaderboard
@@ -424,11 +429,7 @@ def test_committed_leaderboard_is_valid_and_current_without_envs_or_data(tmp_pat
             f"r = build({str(REPO_ROOT / 'leaderboard')!r}, check=True); "
             "print(sorted((s.suite, s.entry) for s in r.accepted)); "
             "print(r.rejected, r.stale); print('mujoco' in sys.modules)")
-    env = {**os.environ, "DEXBENCH_DATA": "", "PYTHONPATH": str(CODE)}
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                          timeout=120, cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr
-    accepted, problems, mujoco = proc.stdout.strip().splitlines()
+    accepted, problems, mujoco = _fresh_interpreter_lines(code, tmp_path)
     expected = {(s, p) for s in BASELINE_SUITES for p in BASELINES}
     committed = {(d.parent.name, d.name)
                  for d in (REPO_ROOT / "leaderboard" / "submissions").glob("*/*") if d.is_dir()}

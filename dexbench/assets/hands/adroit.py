@@ -36,7 +36,7 @@ from dataclasses import replace
 import mujoco
 import numpy as np
 
-from dexbench.assets.hands.spec import HandSpec, Keypoint, package_file
+from dexbench.assets.hands.spec import HandSpec, Keypoint, drop_sensors_and_actuators, package_file
 from dexbench.errors import AssetError
 
 JOINTS = (
@@ -81,9 +81,7 @@ def _model() -> mujoco.MjSpec:
         spec.delete(cam)
     for light in list(spec.lights):
         spec.delete(light)
-    # DexBench adds its own actuators (see module doc) and computes contacts itself.
-    for element in list(spec.sensors) + list(spec.actuators):
-        spec.delete(element)
+    drop_sensors_and_actuators(spec)  # DexBench adds its own actuators (see module doc)
     return spec
 
 

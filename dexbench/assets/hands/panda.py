@@ -40,7 +40,7 @@ import xml.etree.ElementTree as ET
 
 import mujoco
 
-from dexbench.assets.hands.spec import HandSpec, Keypoint, package_file
+from dexbench.assets.hands.spec import HandSpec, Keypoint, drop_sensors_and_actuators, package_file
 
 _PKG_DIR = "envs/assets/kitchen_franka/franka_assets"
 _HINT = "install it with `pip install gymnasium-robotics`"
@@ -85,8 +85,7 @@ def _model() -> mujoco.MjSpec:
         size=[*PEDESTAL_HALF, 0.375], pos=[BASE_POS[0], BASE_POS[1], -0.375],
         contype=0, conaffinity=0, group=1, density=0, rgba=[0.35, 0.35, 0.38, 1.0],
     )
-    for element in list(spec.sensors) + list(spec.actuators):  # none today; DexBench adds its own
-        spec.delete(element)
+    drop_sensors_and_actuators(spec)  # none today; DexBench adds its own
     return spec
 
 

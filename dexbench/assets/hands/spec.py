@@ -139,3 +139,10 @@ def package_file(package: str, relative: str, hint: str) -> Path:
     if not path.is_file():
         raise AssetError(f"{path} is missing from the installed {package}: {hint}")
     return path
+
+
+def drop_sensors_and_actuators(spec: mujoco.MjSpec) -> None:
+    """Delete the model's own sensors and actuators: DexBench adds its own position servos and
+    reads contacts itself (Adroit, Panda)."""
+    for element in list(spec.sensors) + list(spec.actuators):
+        spec.delete(element)
