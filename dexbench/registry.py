@@ -18,6 +18,7 @@ from dexbench.task_id import DEXTEROUS_HANDS, NAMESPACE, TaskId
 #: The version of every task definition (the ids' ``-v<N>``); see docs/VERSIONING.md.
 TASK_VERSION = 1
 ENTRY_POINT = "dexbench.tasks.factory:make_env"
+VECTOR_ENTRY_POINT = "dexbench.tasks.vector:make_vector_env"
 
 
 @dataclass(frozen=True)
@@ -114,7 +115,7 @@ def register_all() -> None:
         tid = entry.id
         if tid not in registry:
             registry[tid] = EnvSpec(id=tid, entry_point=ENTRY_POINT, kwargs={"task_id": tid},
-                                    disable_env_checker=True)
+                                    vector_entry_point=VECTOR_ENTRY_POINT, disable_env_checker=True)
 
 
 def list_tasks(family: str | None = None, obj: str | None = None, source: str | None = None,

@@ -598,10 +598,22 @@ class DexEnv(gym.Env):
         return obs, self._info(ctx, {})
 
     def step(self, action):
+        self.begin_step(action)
+        mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
+        return self.end_step()
+
+    # The step in two halves around the physics, so a vector env (`dexbench.tasks.vector`) can
+    # run the physics of many envs on a thread pool between them: one copy of the step logic.
+    def begin_step(self, action) -> None:
+        """Check ``action`` and set the controls of the next step (no physics yet)."""
         if self._done:
             raise RuntimeError(f"{self.task_id}: step() after the episode ended; call reset()")
-        ctrl = self._control(self._checked_action(action), self._k)
-        physics_error = self._advance(ctrl)
+        self.data.ctrl[self.index.actuators] = self._control(self._checked_action(action), self._k)
+        self._warnings_before = self.data.warning.number[_BAD_STATE].tolist()
+
+    def end_step(self):
+        """Finish a step after ``n_substeps`` of `mujoco.mj_step`: the Gymnasium step tuple."""
+        physics_error = self._after_physics()
         k = self._k
         self._read()
         ctx = self._step_state(k)
@@ -652,17 +664,14 @@ class DexEnv(gym.Env):
         base = self.ref_targets[min(k + 1, self.horizon)]
         return np.clip(base + RESIDUAL_SCALE * a * self._ctrl_half, self._ctrl_lo, self._ctrl_hi)
 
-    def _advance(self, ctrl: np.ndarray) -> str | None:
-        """One control step of physics (``n_substeps`` MuJoCo steps); the physics-error message,
-        or None. MuJoCo resets the data itself on a bad position/velocity/acceleration and warns;
-        the start state is then restored (it is not a frame of the episode)."""
+    def _after_physics(self) -> str | None:
+        """Count the step; the physics-error message, or None. MuJoCo resets the data itself on
+        a bad position/velocity/acceleration and warns; the start state is then restored (it is
+        not a frame of the episode)."""
         d = self.data
-        d.ctrl[self.index.actuators] = ctrl
-        nwarn = d.warning.number[_BAD_STATE].tolist()
-        mujoco.mj_step(self.model, d, nstep=self.n_substeps)
         self._k = k = self._k + 1
         physics_error = None
-        if d.warning.number[_BAD_STATE].tolist() != nwarn:
+        if d.warning.number[_BAD_STATE].tolist() != self._warnings_before:
             physics_error = (
                 f"physics became unstable at step {k} (non-finite or bad accelerations); the "
                 "episode ended — check the action magnitudes or the model"

@@ -100,7 +100,13 @@ def make_env(task_id: str, object_mesh: str | None = None, reference_cut: bool =
     the other ``kwargs`` to `DexEnv` (reward, action_mode, start, ...). Boolean options must be
     bools and a reward spec non-empty (`dexbench.tasks.options`: one-line `EnvOptionError` /
     `DexBenchError` otherwise)."""
+    return make_envs(task_id, 1, object_mesh=object_mesh, reference_cut=reference_cut, **kwargs)[0]
+
+
+def make_envs(task_id: str, n: int, object_mesh: str | None = None, reference_cut: bool = True,
+              **kwargs) -> list[DexEnv]:
+    """``n`` independent envs of one task (the task is loaded once): `make_env`'s options."""
     kwargs = check_env_options({**kwargs, "reference_cut": reference_cut})
     reference_cut = kwargs.pop("reference_cut")
     task = load_task(task_id, object_mesh=object_mesh, reference_cut=reference_cut)
-    return DexEnv(task, **kwargs)
+    return [DexEnv(task, **kwargs) for _ in range(n)]

@@ -1,0 +1,150 @@
+"""The native vector env: ``gym.make_vec(id, num_envs=N)`` (the ids' ``vector_entry_point``).
+
+N `DexEnv` of one task, stepped together. Each step is `DexEnv.begin_step` for every env (the
+action check and the controls), then the physics of all of them on a persistent thread pool
+(MuJoCo releases the GIL in ``mj_step``, so the physics of different envs runs on different
+cores), then `DexEnv.end_step` for every env (reward, success, record, observation): the single
+env's own step logic, not a second copy. So env i of a batch gives bit for bit the trajectory
+of one env with the same seed and actions (``tests/test_vector.py``).
+
+Each env has its own compiled model (70 ms to build; a family may change its model per episode,
+as Conveyor sets its belt speed) and its own data.
+
+Seeds: ``reset(seed=s)`` seeds env i with ``s + i`` (a list gives one seed per env), as
+Gymnasium's vector envs do; ``seed=None`` gives every env its nominal start. Autoreset is
+Gymnasium 1.x's ``NextStep`` mode (``metadata["autoreset_mode"]``): the step after an episode
+ends resets that env, ignoring its action, and returns the new episode's first observation with
+reward 0. An autoreset start is drawn from the env's own generator (the start distribution of
+the task, continuing the seeded stream), not the nominal start. ``info`` is batched as Gymnasium
+does it: one array per key with a ``_key`` mask of the envs that have it.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import mujoco
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from dexbench.tasks.env import DexEnv
+
+
+class PhysicsPool:
+    """Persistent threads that run each env's physics step (``n_substeps`` of ``mj_step``).
+
+    ``threads`` ≤ 1 steps in the calling thread. Envs are dealt round-robin, one chunk per
+    thread, so one step costs one hand-off per thread, not one per env.
+    """
+
+    def __init__(self, threads: int) -> None:
+        self.threads = max(1, int(threads))
+        self._pool = ThreadPoolExecutor(self.threads, "dexbench-physics") if self.threads > 1 else None
+
+    def step(self, envs: list[DexEnv]) -> None:
+        if self._pool is None or len(envs) < 2:
+            _step_all(envs)
+            return
+        chunks = [envs[i::self.threads] for i in range(min(self.threads, len(envs)))]
+        for future in [self._pool.submit(_step_all, c) for c in chunks]:
+            future.result()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+
+def _step_all(envs: list[DexEnv]) -> None:
+    for env in envs:
+        mujoco.mj_step(env.model, env.data, nstep=env.n_substeps)
+
+
+class DexVectorEnv(VectorEnv):
+    """``num_envs`` copies of one task. ``threads``: physics threads (default: one per core, at
+    most one per env). The other keywords are `DexEnv`'s (reward, action_mode, start, ...).
+    The single envs are public as ``envs`` (read-only use: ``envs[i].state``, ``.fingerprint``)."""
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, task_id: str, num_envs: int, threads: int | None = None,
+                 max_episode_steps: int | None = None, **kwargs: Any) -> None:
+        from dexbench.tasks.factory import make_envs
+
+        if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ValueError(f"num_envs={num_envs!r}: pass a whole number ≥ 1")
+        self.envs = make_envs(task_id, num_envs, **kwargs)
+        self.num_envs = num_envs
+        self.task_id = task_id
+        self.single_observation_space = self.envs[0].observation_space
+        self.single_action_space = self.envs[0].action_space
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.pool = PhysicsPool(min(num_envs, threads or os.cpu_count() or 1))
+        self._autoreset = np.zeros(num_envs, dtype=bool)
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        """Reset every env (``options["reset_mask"]``: only those). ``seed``: an int seeds env i
+        with ``seed + i``; a list gives each env its seed; None: every env's nominal start."""
+        seeds = self._seeds(seed)
+        options = dict(options or {})
+        mask = np.asarray(options.pop("reset_mask", np.ones(self.num_envs, dtype=bool)), dtype=bool)
+        if mask.shape != (self.num_envs,):
+            raise ValueError(f"reset_mask has shape {mask.shape}, expected ({self.num_envs},)")
+        obs = np.zeros(self.observation_space.shape, dtype=self.observation_space.dtype)
+        infos: dict[str, Any] = {}
+        for i in np.flatnonzero(mask):
+            obs[i], info = self.envs[i].reset(seed=seeds[i], options=options or None)
+            infos = self._add_info(infos, info, int(i))
+        self._autoreset[mask] = False
+        return obs, infos
+
+    def step(self, actions):
+        actions = np.asarray(actions)
+        if actions.shape[:1] != (self.num_envs,):
+            raise ValueError(f"actions have shape {actions.shape}, expected "
+                             f"{self.action_space.shape}: one row per env")
+        stepping = [i for i in range(self.num_envs) if not self._autoreset[i]]
+        for i in stepping:
+            self.envs[i].begin_step(actions[i])
+        self.pool.step([self.envs[i] for i in stepping])
+        obs = np.zeros(self.observation_space.shape, dtype=self.observation_space.dtype)
+        rewards = np.zeros(self.num_envs)
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        infos: dict[str, Any] = {}
+        for i in range(self.num_envs):
+            env = self.envs[i]
+            if self._autoreset[i]:
+                obs[i], info = env.reset(options={"start": env.start})
+            else:
+                obs[i], rewards[i], terminated[i], truncated[i], info = env.end_step()
+            infos = self._add_info(infos, info, i)
+        self._autoreset = terminated | truncated
+        return obs, rewards, terminated, truncated, infos
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self.pool.close()
+        for env in self.envs:
+            env.close()
+
+    # ------------------------------------------------------------------ helpers
+    def _seeds(self, seed: int | list[int | None] | None) -> list[int | None]:
+        if seed is None:
+            return [None] * self.num_envs
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            return [int(seed) + i for i in range(self.num_envs)]
+        seeds = list(seed)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"{len(seeds)} seeds for {self.num_envs} envs: pass one per env, an "
+                             "int (env i gets seed + i) or None")
+        return seeds
+
+
+def make_vector_env(task_id: str, num_envs: int = 1, **kwargs: Any) -> DexVectorEnv:
+    """``gymnasium.make_vec`` entry point (``vector_entry_point`` of every DexBench id)."""
+    return DexVectorEnv(task_id, num_envs, **kwargs)
