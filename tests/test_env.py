@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 
+import fresh_digests
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -95,38 +96,15 @@ def test_residual_mode_zero_action_is_replay():
     assert k == a.unwrapped.horizon  # replay tracks the whole reference
 
 
-def _rollout_digest(seed: int, start: str = "object") -> tuple[str, int, str]:
-    """(digest of every observation and reward, steps, end reason) of one whole episode from a
-    seeded start of mode ``start``, with seeded random actions, in a fresh interpreter. The
-    episode ends when it ends (random actions knock the object off track after the pre-grasp
-    phase) and is never stepped past its end; the end itself is part of what must be
-    reproducible."""
-    code = f"""
-import gymnasium as gym, numpy as np, hashlib
-e = gym.make({TASK!r}, start={start!r})
-o, _ = e.reset(seed={seed})
-h = hashlib.sha256(o.tobytes())
-rng = np.random.default_rng(0)
-for k in range(1, e.unwrapped.horizon + 1):
-    o, r, term, trunc, info = e.step(rng.uniform(-1, 1, e.action_space.shape).astype(np.float32))
-    h.update(o.tobytes()); h.update(np.float64(r).tobytes())
-    if term or trunc:
-        break
-print(h.hexdigest(), k, info["terminated_reason"])
-"""
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    digest, steps, reason = out.stdout.strip().splitlines()[-1].split()
-    return digest, int(steps), reason
-
-
 @pytest.mark.parametrize("start", ["object", "task"])
 def test_bit_identical_across_processes(env, start):
-    first = _rollout_digest(3, start)
-    assert _rollout_digest(3, start) == first
+    """The same seeded episode, in two fresh interpreters (`fresh_digests`), bit for bit."""
+    first = fresh_digests.rollout(0, 3, start)
+    assert fresh_digests.rollout(1, 3, start) == first
     # The episode ran past the pre-grasp phase and ended by a task rule (not a physics blow-up),
     # so the digest covers manipulation frames and the off-track check, not only the first steps.
     assert first[2] in ("off_track", "horizon") and first[1] > env.unwrapped.reference.pregrasp_step
-    assert _rollout_digest(4, start)[0] != first[0]  # the start depends on the seed
+    assert fresh_digests.rollout(0, 4, start)[0] != first[0]  # the start depends on the seed
 
 
 def test_same_seed_same_trajectory_in_process():

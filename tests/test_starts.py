@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
+import fresh_digests
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -159,20 +157,13 @@ def test_hands_without_a_mount_and_conveyor_refuse_the_task_start():
     assert make_env("DexBench/Conveyor-mustard-v1").start == "nominal"
 
 
-def _start_digest(seed: int, start: str) -> str:
-    code = (f"import gymnasium as gym, hashlib; e = gym.make({TASK!r}, start={start!r}).unwrapped; "
-            f"o, _ = e.reset(seed={seed}); "
-            "print(hashlib.sha256(o.tobytes() + e.data.qpos.tobytes() + e.reference_actions"
-            ".tobytes()).hexdigest())")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    return out.stdout.split()[-1]
-
-
 @pytest.mark.parametrize("start", ["object", "task+object"])
 def test_equal_seeds_equal_starts_in_two_processes(start):
-    first = _start_digest(11, start)
-    assert _start_digest(11, start) == first
-    assert _start_digest(12, start) != first
+    """Two fresh interpreters (`fresh_digests`) draw the same start for a seed, another for
+    another seed."""
+    first = fresh_digests.start_digest(0, 11, start)
+    assert fresh_digests.start_digest(1, 11, start) == first
+    assert fresh_digests.start_digest(0, 12, start) != first
 
 
 def test_replay_cannot_pass_an_object_start_by_construction():
