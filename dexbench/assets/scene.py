@@ -15,12 +15,8 @@ import trimesh
 
 from dexbench.assets.hands.spec import HandSpec
 from dexbench.assets.objects.asset import mass_properties
-from dexbench.timing import TIMESTEP
+from dexbench.assets.physics import PhysicsProfile, physics_profile
 
-#: Solver settings of the project that produced the DexYCB-derived references (shared/README).
-SOLVER_ITERATIONS = 20
-NOSLIP_ITERATIONS = 20
-IMPRATIO = 10.0  # *choice*: the source used 300; 10 keeps grasps firm and the solver cheaper
 OBJECT_FRICTION = (1.0, 0.5, 0.01)
 OBJECT_MARGIN = 0.003  # m, object contact margin as in the source project
 TABLE_HALF = (0.45, 0.45, 0.025)  # m, the Adroit relocate table the references were made on
@@ -136,16 +132,13 @@ def build_scene(hand: HandSpec, objects: Sequence, extras: Callable[[mujoco.MjSp
 
 
 def scene_spec(hand: HandSpec, objects: Sequence,
-               extras: Callable[[mujoco.MjSpec], None] | None = None) -> mujoco.MjSpec:
-    """The uncompiled scene of `build_scene` (its MJCF text is part of the task fingerprint)."""
+               extras: Callable[[mujoco.MjSpec], None] | None = None,
+               physics: str | PhysicsProfile | None = None) -> mujoco.MjSpec:
+    """The uncompiled scene of `build_scene` (its MJCF text is part of the task fingerprint);
+    ``physics``: the solver profile (`dexbench.assets.physics`; None: the shipped one)."""
     spec = hand.model()  # the hand's own spec is the base: its defaults and assets stay intact
     spec.modelname = f"dexbench_{hand.name}"
-    opt = spec.option
-    opt.timestep = TIMESTEP
-    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    opt.impratio = IMPRATIO
-    opt.iterations = SOLVER_ITERATIONS
-    opt.noslip_iterations = NOSLIP_ITERATIONS
+    physics_profile(physics).apply(spec.option)
     spec.visual.global_.offwidth = 640
     spec.visual.global_.offheight = 480
     spec.compiler.degree = False

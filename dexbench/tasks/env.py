@@ -29,6 +29,7 @@ import numpy as np
 
 from dexbench.assets.actuation import ActuatorMap
 from dexbench.assets.hands import LINK_GROUPS, HandSpec
+from dexbench.assets.physics import DEFAULT_PROFILE, physics_profile
 from dexbench.assets.scene import scene_index, scene_spec
 from dexbench.contacts import Contacts, hand_object_contacts, hand_object_penetration
 from dexbench.errors import ActionError, ReferenceFormatError
@@ -153,6 +154,7 @@ class DexEnv(gym.Env):
         camera: str = "front",
         teleport_object: bool = False,
         start: str | None = None,
+        physics: str | None = None,
     ) -> None:
         if action_mode not in ("absolute", "residual"):
             raise ValueError(f"action_mode={action_mode!r}: use 'absolute' or 'residual'")
@@ -173,6 +175,8 @@ class DexEnv(gym.Env):
         self.reward_spec = reward or task.family.default_reward
         self.reward_fn = ComposedReward(self.reward_spec)
         self.n_substeps = N_SUBSTEPS
+        #: the solver settings (`dexbench.assets.physics`): part of the task and its fingerprint
+        self.physics = physics_profile(physics)
 
         self._build_scene(task)
         self._fingerprint: str | None = None
@@ -196,7 +200,7 @@ class DexEnv(gym.Env):
         """Compile the task's scene (``model``, ``data``, ``index``); a family's passive drives
         (a conveyor belt) are left out of the policy's actuators."""
         _route_mujoco_warnings()
-        self._spec = scene_spec(task.hand, task.objects, task.family.scene)
+        self._spec = scene_spec(task.hand, task.objects, task.family.scene, self.physics)
         self.model = self._spec.compile()
         self.index = scene_index(self.model, task.hand, len(task.objects))
         if task.family.passive_actuators:
@@ -299,7 +303,11 @@ class DexEnv(gym.Env):
                 "horizon": self.horizon, "reward": self.reward_spec, "action_mode": self.action_mode,
                 "start": self.start, "start_version": starts.START_VERSION,
                 "teleport_object": bool(self.teleport_object),
-                "family_config": self.family.config_dict()}
+                "family_config": self.family.config_dict(),
+                # the shipped profile adds no key, so the v1 fingerprints stand (its settings are
+                # in the scene's MJCF either way)
+                **({"physics": self.physics.as_dict()}
+                   if self.physics.name != DEFAULT_PROFILE else {})}
 
     @property
     def fingerprint(self) -> str:

@@ -41,11 +41,15 @@ def check_reward_option(value: Any) -> str | None:
 
 def check_env_options(kwargs: dict[str, Any]) -> dict[str, Any]:
     """``kwargs`` with the boolean options as bools; `EnvOptionError` / `DexBenchError` (one
-    line) for a non-bool boolean option or a bad reward spec."""
+    line) for a non-bool boolean option, a bad reward spec or an unknown physics profile."""
     out = dict(kwargs)
     for name in BOOL_OPTIONS:
         if name in out:
             out[name] = check_bool_option(name, out[name])
     if "reward" in out:
         out["reward"] = check_reward_option(out["reward"])
+    if out.get("physics") is not None:
+        from dexbench.assets.physics import physics_profile
+
+        physics_profile(out["physics"])  # a one-line error naming the profiles
     return out
