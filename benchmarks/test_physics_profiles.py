@@ -1,4 +1,4 @@
-"""Raw physics cost of each physics profile (`dexbench.assets.physics`) on the same task.
+"""Raw physics cost of each physics profile (`dexbench.assets.physics_profiles`) on the same task.
 
 Each profile replays the task's reference (its own trajectory: the profiles differ in physics);
 the states of the manipulation phase are saved, then ``n_substeps × mj_step`` is timed from each
@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from dexbench.assets.physics import PROFILES
+from dexbench.assets.physics_profiles import PROFILES
 from dexbench.registry import list_tasks
 
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION

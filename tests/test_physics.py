@@ -6,7 +6,7 @@ import gymnasium as gym
 import mujoco
 import pytest
 
-from dexbench.assets.physics import PROFILES, physics_profile
+from dexbench.assets.physics_profiles import PROFILES, physics_profile
 from dexbench.errors import DexBenchError
 
 TASK = "DexBench/Relocate-mustard-v1"

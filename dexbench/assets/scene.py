@@ -15,7 +15,7 @@ import trimesh
 
 from dexbench.assets.hands.spec import HandSpec
 from dexbench.assets.objects.asset import mass_properties
-from dexbench.assets.physics import PhysicsProfile, physics_profile
+from dexbench.assets.physics_profiles import PhysicsProfile, physics_profile
 
 OBJECT_FRICTION = (1.0, 0.5, 0.01)
 OBJECT_MARGIN = 0.003  # m, object contact margin as in the source project
@@ -135,7 +135,7 @@ def scene_spec(hand: HandSpec, objects: Sequence,
                extras: Callable[[mujoco.MjSpec], None] | None = None,
                physics: str | PhysicsProfile | None = None) -> mujoco.MjSpec:
     """The uncompiled scene of `build_scene` (its MJCF text is part of the task fingerprint);
-    ``physics``: the solver profile (`dexbench.assets.physics`; None: the shipped one)."""
+    ``physics``: the solver profile (`dexbench.assets.physics_profiles`; None: the shipped one)."""
     spec = hand.model()  # the hand's own spec is the base: its defaults and assets stay intact
     spec.modelname = f"dexbench_{hand.name}"
     physics_profile(physics).apply(spec.option)

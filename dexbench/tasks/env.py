@@ -29,7 +29,7 @@ import numpy as np
 
 from dexbench.assets.actuation import ActuatorMap
 from dexbench.assets.hands import LINK_GROUPS, HandSpec
-from dexbench.assets.physics import DEFAULT_PROFILE, physics_profile
+from dexbench.assets.physics_profiles import DEFAULT_PROFILE, physics_profile
 from dexbench.assets.scene import scene_index, scene_spec
 from dexbench.contacts import Contacts, hand_object_contacts, hand_object_penetration
 from dexbench.errors import ActionError, ReferenceFormatError
@@ -175,7 +175,7 @@ class DexEnv(gym.Env):
         self.reward_spec = reward or task.family.default_reward
         self.reward_fn = ComposedReward(self.reward_spec)
         self.n_substeps = N_SUBSTEPS
-        #: the solver settings (`dexbench.assets.physics`): part of the task and its fingerprint
+        #: the solver settings (`dexbench.assets.physics_profiles`): part of the task and its fingerprint
         self.physics = physics_profile(physics)
 
         self._build_scene(task)

@@ -49,7 +49,7 @@ def check_env_options(kwargs: dict[str, Any]) -> dict[str, Any]:
     if "reward" in out:
         out["reward"] = check_reward_option(out["reward"])
     if out.get("physics") is not None:
-        from dexbench.assets.physics import physics_profile
+        from dexbench.assets.physics_profiles import physics_profile
 
         physics_profile(out["physics"])  # a one-line error naming the profiles
     return out
