@@ -92,3 +92,54 @@ def test_vector_scaling_report():
     single.close()
     for vec in vecs.values():
         vec.close()
+
+
+def test_physics_routes_report():
+    """The batch's physics alone, three ways, for N envs at their seeded starts: serial
+    ``mj_step``, the vector env's thread pool, and `mujoco.rollout` (states copied in and out:
+    its threads own scratch data, so each env's state travels; the env then needs ``mj_forward``
+    for its derived quantities, which ``mj_step`` leaves one substep stale — so this route is not
+    bit-identical to the single env, and is reported for its speed only)."""
+    from mujoco import rollout
+
+    from dexbench.tasks.vector import PhysicsPool
+
+    n_envs = 8
+    vec = gym.make_vec(TASK, num_envs=n_envs).unwrapped
+    vec.reset(seed=0)
+    envs = vec.envs
+    m0, n = envs[0].model, envs[0].n_substeps
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    pools = {t: PhysicsPool(t) for t in (1, 2)}
+    roll = rollout.Rollout(nthread=2)
+    scratch = [mujoco.MjData(m0) for _ in range(2)]
+    times: dict[str, list[float]] = {"serial": [], "threads=2": [], "rollout nthread=2": []}
+    for _ in range(ROUNDS):
+        for name, pool in (("serial", pools[1]), ("threads=2", pools[2])):
+            t0 = time.perf_counter()
+            for _ in range(50):
+                pool.step(envs)
+            times[name].append((time.perf_counter() - t0) / (50 * n_envs))
+        t0 = time.perf_counter()
+        for _ in range(50):
+            state = np.stack([_get_state(e, spec) for e in envs])
+            ctrl = np.repeat(np.stack([e.data.ctrl for e in envs])[:, None], n, axis=1)
+            out, _ = roll.rollout([e.model for e in envs], scratch, state, ctrl, nstep=n)
+            for e, s in zip(envs, out[:, -1], strict=True):
+                mujoco.mj_setState(e.model, e.data, s, spec)
+                mujoco.mj_forward(e.model, e.data)
+        times["rollout nthread=2"].append((time.perf_counter() - t0) / (50 * n_envs))
+    base = statistics.median(times["serial"])
+    print(f"\n{TASK}: physics of {n_envs} envs per env step, {ROUNDS} rounds, medians")
+    for name, t in times.items():
+        print(f"  {name}: {statistics.median(t) * 1e3:.3f} ms ({base / statistics.median(t):.2f}× serial)")
+    roll.close()
+    for pool in pools.values():
+        pool.close()
+    vec.close()
+
+
+def _get_state(env, spec) -> np.ndarray:
+    state = np.empty(mujoco.mj_stateSize(env.model, spec))
+    mujoco.mj_getState(env.model, env.data, state, spec)
+    return state
