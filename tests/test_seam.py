@@ -89,10 +89,12 @@ def test_the_family_config_is_part_of_the_task_fingerprint():
 @pytest.mark.parametrize("family, runs", [
     ("Track", [({}, 1.0), ({}, 0.7)]),  # replay passes for a while; a damped replay fails
     ("Bimanual", [({"teleport_object": True}, 1.0), ({}, 1.0)]),  # teleported passes; replay not
+    ("Relocate", [({"start": "nominal"}, 1.0)]),  # replay reaches the goal with a grasp at the end
 ])
-def test_running_track_success_equals_the_rule_on_the_record(family, runs):
-    """`TrackHooks.success` (running sums, O(1) per step) = `Family.success_so_far` on the
-    record so far (O(T)) at every step, with both answers occurring."""
+def test_running_success_equals_the_rule_on_the_record(family, runs):
+    """The O(1)-per-step ``info["is_success"]`` (`TrackHooks.success`: running sums;
+    `RelocateHooks.success`: the step's state) = `Family.success_so_far` on the record so far
+    (O(T)) at every step, with both answers occurring."""
     seen = set()
     for kwargs, scale in runs:
         env = gym.make(EXAMPLES[family], **kwargs).unwrapped

@@ -59,7 +59,7 @@ from dexbench.metrics.relocate import (
     relocate_success_now,
 )
 from dexbench.references.reference import Reference
-from dexbench.tasks.family import EpisodeRecord, Family
+from dexbench.tasks.family import EpisodeRecord, Family, FamilyHooks
 
 MIN_MANIPULATION_STEPS = 60
 RISE = 0.10  # m: ViViDex's relocate cut
@@ -158,6 +158,14 @@ def relocate_step_success(rec: EpisodeRecord) -> bool:
                                 rec.failed)
 
 
+class RelocateHooks(FamilyHooks):
+    """``info["is_success"]`` in O(1) per step: `relocate_success_now` on the step's own state
+    (the same rule as `relocate_step_success` on the record so far, without building it)."""
+
+    def success(self, state) -> bool:
+        return relocate_success_now(state.object_pos, self.env._ep_goal[0], state.finger_contact)
+
+
 RELOCATE = Family(
     name="Relocate",
     goal_text="move the object to where the reference has lifted it 10 cm (ViViDex's relocate "
@@ -171,5 +179,6 @@ RELOCATE = Family(
     min_manipulation_steps=MIN_MANIPULATION_STEPS,
     cut_reference=relocate_cut,
     step_success=relocate_step_success,
+    hooks=RelocateHooks,
     config=RelocateConfig(),
 )
