@@ -23,7 +23,7 @@ from dexbench.tasks.factory import make_env
 
 
 def _tasks() -> list[str]:
-    ids = ["DexBench/Relocate-mustard-v0"]
+    ids = ["DexBench/Relocate-mustard-v1"]
     dexycb = list_tasks(family="Relocate", obj="mustard", source="dexycb")
     if dexycb:
         ids.append(dexycb[0].id)
@@ -31,52 +31,38 @@ def _tasks() -> list[str]:
 
 
 def _prepared(task_id: str, **settings):
+    """The env 20 oracle steps into an episode (into the grasp, where contacts make the physics
+    dearer), the policy and the observation."""
     env = make_env(task_id)
     obs, _ = env.reset(seed=0)
     policy = OraclePolicy(**settings)
     info = task_info(env, 0)
     info["env"] = env
     policy.reset(info)
-    for k in range(1, 20):  # into the grasp, where contacts make the physics dearer
-        obs, *_ = env.step(env.reference_actions[k])
+    for _ in range(20):
+        obs, *_ = env.step(policy.act(obs))
+    return env, policy, obs
+
+
+def _oracle_steps(env, policy, obs, n: int = 5) -> tuple[float, np.ndarray]:
+    """Seconds per oracle control step over the next ``n`` steps, and the state before them."""
     state = np.empty(mujoco.mj_stateSize(env.model, mujoco.mjtState.mjSTATE_INTEGRATION))
     mujoco.mj_getState(env.model, env.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-    return env, policy, obs, state
-
-
-def _oracle_step(env, policy, obs, state):
-    k0 = env._k
-
-    def setup():
-        mujoco.mj_setState(env.model, env.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-        env._k, env._done = k0, False
-
-    def step():
-        env.step(policy.act(obs))
-
-    return setup, step
+    t0 = time.perf_counter()
+    for _ in range(n):
+        obs, *_ = env.step(policy.act(obs))
+    return (time.perf_counter() - t0) / n, state
 
 
 @pytest.mark.parametrize("task_id", _tasks())
 def test_oracle_control_step(benchmark, task_id):
-    env, policy, obs, state = _prepared(task_id)
-    setup, step = _oracle_step(env, policy, obs, state)
-    benchmark.pedantic(step, setup=setup, rounds=10, iterations=1)
+    env, policy, obs = _prepared(task_id)
+    box = [obs]
 
+    def step():
+        box[0], *_ = env.step(policy.act(box[0]))
 
-@pytest.mark.parametrize("task_id", _tasks())
-def test_raw_rollout_physics(benchmark, task_id):
-    """``samples × horizon × n_substeps`` plain mj_step calls on one thread."""
-    env, policy, _, state = _prepared(task_id)
-    s = policy.settings
-    m, d = env.model, mujoco.MjData(env.model)
-    n = s.samples * s.horizon * env.n_substeps
-
-    def setup():
-        mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-
-    benchmark.pedantic(mujoco.mj_step, args=(m, d), kwargs={"nstep": n}, setup=setup, rounds=10,
-                       iterations=1)
+    benchmark.pedantic(step, rounds=10, iterations=1)
 
 
 def _best_of(fn, setup, rounds: int = 5) -> float:
@@ -101,10 +87,9 @@ def _raw_time(env, state, n: int) -> float:
 def test_oracle_ratio_report():
     rows = []
     for task_id in _tasks():
-        env, policy, obs, state = _prepared(task_id)
+        env, policy, obs = _prepared(task_id)
         s = policy.settings
-        setup, step = _oracle_step(env, policy, obs, state)
-        t_oracle = _best_of(step, setup)
+        t_oracle, state = _oracle_steps(env, policy, obs)
         n = s.samples * s.horizon * env.n_substeps
         rows.append((task_id, t_oracle, n, _raw_time(env, state, n)))
     print(f"\noracle: samples × horizon × substeps physics steps per control step, "
@@ -114,4 +99,3 @@ def test_oracle_ratio_report():
     for task_id, t_o, n, t_r in rows:
         print(f"{task_id:<58} {1e3 * t_o:>10.0f}ms {n:>10d} {1e3 * t_r:>7.0f}ms "
               f"{t_o / t_r:>6.2f} {1 / t_o:>8.1f}")
-        assert t_o > 0 and t_r > 0

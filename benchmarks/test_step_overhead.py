@@ -1,7 +1,13 @@
-"""Step cost of DexBench vs raw MuJoCo physics on the same model and state.
+"""Step cost of DexBench against raw MuJoCo physics on the same model and the same states.
 
-Run: ``python -m pytest benchmarks/ --benchmark-only``. The ratio env.step / (n_substeps × mj_step)
-is printed by ``test_ratio_report``; each benchmark restores the same state before timing.
+One episode per task replays its reference from the nominal start (contacts as in real use).
+Each step is `DexEnv.begin_step` (action check, controls), ``n_substeps × mj_step``, then
+`DexEnv.end_step` (reward, success, record, observation); the physics state before each step is
+saved, and the raw physics is then timed from those same states with the same controls. The
+ratio is (begin + physics + end) ÷ raw physics, summed over the episode, best of interleaved
+rounds. Per hand (Relocate-mustard), per family (the family examples) and per reward spec.
+
+Run: ``python -m pytest benchmarks/test_step_overhead.py --benchmark-only -s``.
 """
 
 from __future__ import annotations
@@ -15,92 +21,101 @@ import pytest
 
 from dexbench.registry import list_tasks
 
-
-def _tasks() -> list[str]:
-    from dexbench.registry import DEXTEROUS_HANDS
-
-    ids = [f"DexBench/Relocate-mustard-{h}-v0".replace("-adroit", "") for h in DEXTEROUS_HANDS]
-    ids.append("DexBench/Conveyor-mustard-panda-v0")
-    dexycb = list_tasks(family="Relocate", obj="mustard", source="dexycb")
-    if dexycb:
-        ids.append(dexycb[0].id)
-    return ids
-
-
-def _prepared(task_id: str, **kwargs):
-    env = gym.make(task_id, **kwargs).unwrapped
-    env.reset(seed=0)
-    for k in range(1, 25):  # into the manipulation phase, hand near the object
-        env.step(env.reference_actions[k])
-    state = np.empty(mujoco.mj_stateSize(env.model, mujoco.mjtState.mjSTATE_INTEGRATION))
-    mujoco.mj_getState(env.model, env.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-    return env, state, env.reference_actions[25]
-
-
-@pytest.mark.parametrize("task_id", _tasks())
-def test_env_step(benchmark, task_id):
-    env, state, action = _prepared(task_id)
-    k0 = env._k
-
-    def setup():
-        mujoco.mj_setState(env.model, env.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-        env._k, env._done = k0, False
-
-    benchmark.pedantic(env.step, args=(action,), setup=setup, rounds=300, iterations=1)
-
-
-@pytest.mark.parametrize("task_id", _tasks())
-def test_raw_physics(benchmark, task_id):
-    env, state, action = _prepared(task_id)
-    env.data.ctrl[env.index.actuators] = env._ctrl_mid + action * env._ctrl_half
-    m, d, n = env.model, env.data, env.n_substeps
-
-    def setup():
-        mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-
-    benchmark.pedantic(mujoco.mj_step, args=(m, d, n), setup=setup, rounds=300, iterations=1)
-
-
-@pytest.mark.parametrize("task_id", _tasks())
-def test_ratio_report(task_id):
-    """Interleaved timing of both, reported (not asserted): min over repeats of 200 steps."""
-    _report(task_id)
-
-
+STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+ROUNDS = 5
+FAMILIES = {
+    "Relocate": "DexBench/Relocate-mustard-v1",
+    "Track": "DexBench/Track-mustard-v1",
+    "Grasp": "DexBench/Grasp-mustard-v1",
+    "Pour": "DexBench/Pour-mustard-v1",
+    "PlaceInside": "DexBench/PlaceInside-mustard-v1",
+    "Bimanual": "DexBench/Bimanual-mustard-carry-adroit-v1",
+    "Conveyor": "DexBench/Conveyor-mustard-v1",
+}
+HANDS = ("shadow", "allegro", "leap")
 #: Reward modules timed on the Relocate task (the contact layer runs only for those that need it).
 REWARD_SPECS = ("position", "tracking", "contact_force", "wrench_support", "force_closure",
                 "position+wrench_support")
 
 
+def _tasks() -> list[str]:
+    ids = list(FAMILIES.values()) + [f"DexBench/Relocate-mustard-{h}-v1" for h in HANDS]
+    ids.append("DexBench/Conveyor-tomato_soup_can-panda-v1")
+    dexycb = list_tasks(family="Relocate", obj="mustard", source="dexycb")
+    return ids + [dexycb[0].id] if dexycb else ids
+
+
+def _episode(env) -> tuple[float, list]:
+    """Seconds of the env's steps over one replayed episode, and (state, ctrl) before each."""
+    env.reset()  # the nominal start: the reference replays with contact
+    spent, saved = 0.0, []
+    m, d = env.model, env.data
+    for k in range(1, env.horizon + 1):
+        t0 = time.perf_counter()
+        env.begin_step(env.reference_actions[k])
+        spent += time.perf_counter() - t0
+        buf = np.empty(mujoco.mj_stateSize(m, STATE))
+        mujoco.mj_getState(m, d, buf, STATE)
+        saved.append((buf, d.ctrl.copy()))
+        t0 = time.perf_counter()
+        mujoco.mj_step(m, d, nstep=env.n_substeps)
+        _, _, term, trunc, _ = env.end_step()
+        spent += time.perf_counter() - t0
+        if term or trunc:
+            break
+    return spent, saved
+
+
+def _raw(env, saved) -> float:
+    m, d, n = env.model, env.data, env.n_substeps
+    spent = 0.0
+    for state, ctrl in saved:
+        mujoco.mj_setState(m, d, state, STATE)
+        d.ctrl[:] = ctrl
+        t0 = time.perf_counter()
+        mujoco.mj_step(m, d, nstep=n)
+        spent += time.perf_counter() - t0
+    return spent
+
+
+def ratio(task_id: str, **kwargs) -> tuple[float, float, int]:
+    """(env seconds per step, raw physics seconds per step, steps): best of ``ROUNDS``."""
+    env = gym.make(task_id, start="nominal", **kwargs).unwrapped
+    best_env = best_raw = float("inf")
+    for _ in range(ROUNDS):
+        spent, saved = _episode(env)
+        best_env = min(best_env, spent / len(saved))
+        best_raw = min(best_raw, _raw(env, saved) / len(saved))
+    env.close()
+    return best_env, best_raw, len(saved)
+
+
+@pytest.mark.parametrize("task_id", _tasks())
+def test_env_step(benchmark, task_id):
+    env = gym.make(task_id, start="nominal").unwrapped
+
+    def episode():
+        env.reset()
+        for k in range(1, env.horizon + 1):
+            if any(env.step(env.reference_actions[k])[2:4]):
+                break
+
+    benchmark.pedantic(episode, rounds=3, iterations=1)
+
+
+def _print(label: str, e: float, r: float, n: int) -> None:
+    print(f"{label}: env.step {e * 1e3:.3f} ms ({1 / e:.0f} steps/s), raw physics {r * 1e3:.3f} ms, "
+          f"ratio {e / r:.3f} ({n} steps)")
+
+
+@pytest.mark.parametrize("task_id", _tasks())
+def test_ratio_report(task_id):
+    """Reported, not asserted."""
+    print()
+    _print(task_id, *ratio(task_id))
+
+
 @pytest.mark.parametrize("reward", REWARD_SPECS)
 def test_reward_module_ratio_report(reward):
-    """env.step with one reward spec vs raw physics, reported (not asserted)."""
-    _report("DexBench/Relocate-mustard-v0", reward=reward)
-
-
-def _report(task_id: str, **kwargs) -> None:
-    env, state, action = _prepared(task_id, **kwargs)
-    k0 = env._k
-    m, d, n = env.model, env.data, env.n_substeps
-    env_t, raw_t = [], []
-    for _ in range(5):
-        t = 0.0
-        for _ in range(200):
-            mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-            env._k, env._done = k0, False
-            t0 = time.perf_counter()
-            env.step(action)
-            t += time.perf_counter() - t0
-        env_t.append(t / 200)
-        t = 0.0
-        for _ in range(200):
-            mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-            d.ctrl[env.index.actuators] = env._ctrl_mid + action * env._ctrl_half
-            t0 = time.perf_counter()
-            mujoco.mj_step(m, d, n)
-            t += time.perf_counter() - t0
-        raw_t.append(t / 200)
-    e, r = min(env_t), min(raw_t)
-    extra = f" reward={kwargs['reward']}" if "reward" in kwargs else ""
-    print(f"\n{task_id}{extra}: env.step {e * 1e3:.3f} ms ({1 / e:.0f} steps/s), raw {n}×mj_step "
-          f"{r * 1e3:.3f} ms, ratio {e / r:.3f}")
+    print()
+    _print(f"Relocate-mustard reward={reward}", *ratio(FAMILIES["Relocate"], reward=reward))
