@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 from collections import defaultdict
 from pathlib import Path
@@ -90,6 +91,8 @@ def contact_forces(task_id: str, profile: str) -> dict[str, float]:
         if term or trunc:
             break
     env.close()
+    if not force:  # no manipulation frame reached
+        return {"mean_N": math.nan, "p95_N": math.nan, "contacts": math.nan, "steps": 0}
     return {"mean_N": float(np.mean(force)), "p95_N": float(np.percentile(force, 95)),
             "contacts": float(np.mean(count)), "steps": len(force)}
 
