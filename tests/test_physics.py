@@ -28,7 +28,7 @@ def test_profiles_set_the_model_options_and_the_fingerprint():
 
 @pytest.mark.parametrize("bad", ["turbo", 3, ""])
 def test_an_unknown_profile_names_the_choices(bad):
-    with pytest.raises(DexBenchError, match="choose one of shipped, fast"):
+    with pytest.raises(DexBenchError, match="choose one of shipped, fast, fast_elliptic"):
         gym.make(TASK, physics=bad)
     with pytest.raises(DexBenchError, match="choose one of"):
         physics_profile(bad)

@@ -8,8 +8,12 @@ and a profile other than the shipped one is also named in the task config. Choos
   iterations, impratio 10 — the settings of the project that produced the DexYCB-derived
   references (``shared/README.md``), impratio lowered from its 300 (*choice*, `scene`).
 - ``fast``: pyramidal cones and no noslip pass (neither MJX nor MuJoCo Warp supports noslip, so a
-  GPU batch backend needs such a profile). Measured in ``docs/PHYSICS.md``, with its validation
-  against ``shipped``; it becomes a default only at a task version that says so.
+  GPU batch backend needs such a profile).
+- ``fast_elliptic``: the shipped settings without the noslip pass.
+
+``docs/PHYSICS.md`` has their cost and their validation against ``shipped``: neither holds the
+replayed grasps well enough to become the default; a profile becomes a default only at a task
+version that says so.
 """
 
 from __future__ import annotations
@@ -50,6 +54,7 @@ class PhysicsProfile:
 PROFILES = {
     "shipped": PhysicsProfile("shipped", 1),
     "fast": PhysicsProfile("fast", 1, cone="pyramidal", noslip_iterations=0),
+    "fast_elliptic": PhysicsProfile("fast_elliptic", 1, noslip_iterations=0),
 }
 DEFAULT_PROFILE = "shipped"
 
