@@ -38,6 +38,7 @@ for name in ["shipped", "fast", *CANDIDATES]:
     for tid in ["DexBench/Relocate-mustard-v1", "DexBench/Grasp-mustard-v1"]:
         env, states = tp._replay_states(tid, name)
         speed[tid] = statistics.median(tp._time_from(env, states) for _ in range(3))
-    out[name] = {"success": {f: sum(v) / len(v) for f, v in fam.items()}, "raw_ms": {k: v * 1e3 for k, v in speed.items()}}
+    out[name] = {"success": {f: sum(v) / len(v) for f, v in fam.items()},
+                 "raw_ms": {k: v * 1e3 for k, v in speed.items()}}
     print(name, json.dumps(out[name]), flush=True)
 json.dump(out, open("physics_profile_sweep.json", "w"), indent=1)
