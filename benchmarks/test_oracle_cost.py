@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from dexbench.evaluation.runner import task_info
+from dexbench.evaluation.episode import task_info
 from dexbench.policies.oracle import OraclePolicy
 from dexbench.registry import list_tasks
 from dexbench.tasks.factory import make_env

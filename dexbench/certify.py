@@ -99,7 +99,7 @@ class _Recorder:
 def _episode(env: Any, policy: OraclePolicy, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
     """One oracle episode through the evaluator's own `run_episode` (so the record is the one
     ``dexbench evaluate --policy oracle`` gives), plus the trajectory arrays."""
-    from dexbench.evaluation.runner import run_episode
+    from dexbench.evaluation.episode import run_episode
 
     recorder = _Recorder(policy)
     record = run_episode(env, recorder, seed)
@@ -280,7 +280,7 @@ def _as_record(cert: dict[str, Any]) -> dict[str, Any]:
 
 
 def _jsonable(obj: Any) -> Any:
-    from dexbench.evaluation.runner import to_jsonable
+    from dexbench.evaluation.jsonio import to_jsonable
 
     return to_jsonable(obj)
 
@@ -293,7 +293,8 @@ def oracle_report(task_ids: Sequence[str], certificates: dict[str, dict[str, Any
     oracle is seeded by (settings seed, episode seed) and attempt 0 is settings seed 0).
 
     Only default-settings certificates qualify; a task without one raises `ValueError`."""
-    from dexbench.evaluation.runner import make_report, normalise_task_ids, run_config
+    from dexbench.evaluation.runner import make_report, run_config
+    from dexbench.evaluation.task_ids import normalise_task_ids
 
     ids = normalise_task_ids(task_ids)
     default = OracleSettings().to_dict()

@@ -34,10 +34,6 @@ KNOWN = {
     # this the builder's path only. To fix: play it with assets (scene, actuation) alone.
     ("up", "dexbench.references.synthetic", "dexbench.tasks.env"),
     ("up", "dexbench.references.synthetic", "dexbench.tasks.relocate"),
-    # One episode scheduler written twice; the store borrows the runner's JSON conversion.
-    # To fix: one scheduler behind two transports, the episode record helpers in their own module.
-    ("cycle", "dexbench.evaluation.parallel", "dexbench.evaluation.ray_backend",
-     "dexbench.evaluation.runner", "dexbench.evaluation.store"),
 }
 
 

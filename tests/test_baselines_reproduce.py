@@ -41,7 +41,7 @@ def first_difference(old, new, path: str = "") -> str | None:
 @pytest.mark.slow
 @pytest.mark.parametrize("policy", POLICIES)
 def test_committed_default_baseline_reproduces(policy, monkeypatch, tmp_path):
-    from dexbench.evaluation.runner import evaluate, to_jsonable
+    from dexbench.evaluation import evaluate, to_jsonable
     from dexbench.suites import load_suite
 
     committed = json.loads((ROOT / policy / "results.json").read_text())

@@ -14,11 +14,11 @@ from types import SimpleNamespace
 
 import pytest
 
-import dexbench.evaluation.runner as runner
+import dexbench.evaluation.episode as episode
 import dexbench.tasks.factory as factory
 from dexbench.cli import main
 from dexbench.errors import AssetError, DexBenchError
-from dexbench.evaluation import ResultsStore, evaluate, read_json
+from dexbench.evaluation import ResultsStore, evaluate, read_json, write_json
 from dexbench.evaluation.provenance import (
     PACKAGES,
     THREAD_VARS,
@@ -28,6 +28,7 @@ from dexbench.evaluation.provenance import (
     git_state,
     tasks_info,
 )
+from dexbench.evaluation.records import build_error_message
 from dexbench.evaluation.store import SCHEMA_VERSION, StoreError, config_key
 from dexbench.evaluation.summary import is_failed, summarise
 
@@ -38,7 +39,7 @@ BROKEN_TASK = "DexBench/Relocate-banana-v1"  # registered; its build is made to 
 #: worker), makes the banana task's build fail and gives each built env a known fingerprint.
 BROKEN = textwrap.dedent(
     """
-    import dexbench.evaluation.runner as runner
+    import dexbench.evaluation.episode as episode
     import dexbench.tasks.factory as factory
     from dexbench.errors import AssetError
     from dexbench.policies.baselines import ReplayPolicy as P
@@ -58,7 +59,7 @@ BROKEN = textwrap.dedent(
 
     make_env._real = _real
     factory.make_env = make_env
-    runner.env_info = env_info
+    episode.env_info = env_info
     """
 )
 
@@ -67,7 +68,7 @@ BROKEN = textwrap.dedent(
 def broken_policy(tmp_path, monkeypatch):
     """The spec of `BROKEN`; what it patches in this process is restored afterwards."""
     monkeypatch.setattr(factory, "make_env", factory.make_env)
-    monkeypatch.setattr(runner, "env_info", runner.env_info)
+    monkeypatch.setattr(episode, "env_info", episode.env_info)
     path = tmp_path / "broken.py"
     path.write_text(BROKEN)
     return f"{path}:P"
@@ -124,7 +125,7 @@ def test_usage_errors_still_exit_2(capsys):
 
 
 def test_build_error_message():
-    msg = runner.build_error_message
+    msg = build_error_message
     assert msg(AssetError("no hand model: set MENAGERIE_ROOT\nmore")) == \
         "build_error: no hand model: set MENAGERIE_ROOT"
     assert msg(KeyError("x")) == "build_error: KeyError: 'x'"
@@ -193,7 +194,7 @@ def test_provenance_is_not_part_of_the_resume_key():
 
 def test_resume_refuses_a_changed_task(tmp_path, monkeypatch):
     fp = {"value": "a" * 64}
-    monkeypatch.setattr(runner, "env_info",
+    monkeypatch.setattr(episode, "env_info",
                         lambda env: {"fingerprint": fp["value"], "object_mesh": "procedural"})
     store = tmp_path / "r.sqlite"
     first = evaluate([OK_TASK], "zero", 2, 0, store=store)
@@ -212,7 +213,7 @@ def test_resume_refuses_a_changed_task(tmp_path, monkeypatch):
 
 def test_report_prints_the_provenance(tmp_path, capsys):
     res = evaluate([OK_TASK], "zero", 1, 0, store=tmp_path / "s.sqlite")
-    runner.write_json(res, tmp_path / "r.json")
+    write_json(res, tmp_path / "r.json")
     for path in (tmp_path / "r.json", tmp_path / "s.sqlite"):
         assert main(["report", str(path)]) == 0
         out = capsys.readouterr().out

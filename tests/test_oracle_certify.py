@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dexbench import certify as cert_mod
-from dexbench.evaluation.runner import run_episode, task_info
+from dexbench.evaluation.episode import run_episode, task_info
 from dexbench.policies.baselines import ReplayPolicy
 from dexbench.policies.oracle import OraclePolicy, OracleSettings, _to_frame
 from dexbench.references.reference import Reference

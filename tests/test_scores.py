@@ -237,7 +237,7 @@ def _records(episodes):
 
 def test_tables_and_lines_show_each_familys_columns(episodes):
     from dexbench.cli import _progress, _summary_table
-    from dexbench.evaluation.runner import ConsoleProgress
+    from dexbench.evaluation.progress import ConsoleProgress
 
     records = _records(episodes)
     summary = summarise(records)
@@ -272,7 +272,7 @@ def test_tables_and_lines_show_each_familys_columns(episodes):
 
 
 def test_failed_records_zero_their_own_familys_success():
-    from dexbench.evaluation.runner import failed_record
+    from dexbench.evaluation.records import failed_record
 
     rec = failed_record("DexBench/Track-mustard-v1", 0, "build_error", "boom")
     assert rec["metrics"]["track_success"] == 0.0 and rec["metrics"]["success"] == 0.0

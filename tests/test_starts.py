@@ -10,7 +10,7 @@ import pytest
 
 import dexbench.registry  # noqa: F401 - registers the ids
 from dexbench.errors import UnknownTaskError
-from dexbench.evaluation.runner import run_episode
+from dexbench.evaluation.episode import run_episode
 from dexbench.policies.baselines import ReplayPolicy, ZeroPolicy
 from dexbench.tasks import starts
 from dexbench.tasks.factory import load_task, make_env

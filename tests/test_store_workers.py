@@ -387,10 +387,10 @@ def test_episode_deadline():
 
 def test_timeout_outside_the_main_thread_falls_back(monkeypatch):
     """No SIGALRM off the main thread: a slow call is still a timeout once it returns."""
-    from dexbench.evaluation import runner
+    from dexbench.evaluation import deadline
     from dexbench.tasks.factory import make_env
 
-    monkeypatch.setattr(runner, "_warned_no_alarm", False)
+    monkeypatch.setattr(deadline, "_warned_no_alarm", False)
 
     class Slow:
         def reset(self, info):

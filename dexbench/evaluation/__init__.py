@@ -3,19 +3,13 @@ SQLite results store (`ResultsStore`), worker processes (``evaluate(..., workers
 bootstrap summaries (`summarise`, `markdown_table`, `is_failed`) and the provenance of a result
 (`dexbench.evaluation.provenance`)."""
 
-from dexbench.evaluation.runner import (
-    ConsoleProgress,
-    evaluate,
-    normalise_task_ids,
-    read_json,
-    run_episode,
-    summarise,
-    task_info,
-    to_jsonable,
-    write_json,
-)
+from dexbench.evaluation.episode import run_episode, task_info
+from dexbench.evaluation.jsonio import read_json, to_jsonable, write_json
+from dexbench.evaluation.progress import ConsoleProgress
+from dexbench.evaluation.runner import evaluate
 from dexbench.evaluation.store import ResultsStore, policy_hash
-from dexbench.evaluation.summary import SUMMARY_KEYS, bootstrap_ci, is_failed, markdown_table
+from dexbench.evaluation.summary import SUMMARY_KEYS, bootstrap_ci, is_failed, markdown_table, summarise
+from dexbench.evaluation.task_ids import normalise_task_ids
 
 __all__ = [
     "SUMMARY_KEYS", "ConsoleProgress", "ResultsStore", "bootstrap_ci", "evaluate", "is_failed",

@@ -44,7 +44,8 @@ from contextlib import contextmanager
 from typing import Any
 
 from dexbench.errors import DexBenchError
-from dexbench.evaluation.runner import build_error_record, failed_record, open_env
+from dexbench.evaluation.episode import open_env
+from dexbench.evaluation.records import build_error_record, failed_record
 
 #: Cost of building an env, in episodes, for chunk planning (a built-in task's env builds in 0.1–0.3 s,
 #: a replay episode takes 0.2–1.6 s; a cold asset cache makes builds far slower).
@@ -169,7 +170,7 @@ class EpisodeRunner:
 
     def run(self, tid: str, seed: int) -> dict[str, Any]:
         """One episode (the env is built first if `prepare` was not called)."""
-        from dexbench.evaluation.runner import run_episode
+        from dexbench.evaluation.episode import run_episode
 
         if tid not in self.envs:
             self.prepare(tid)

@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from dexbench.errors import DexBenchError
+from dexbench.evaluation.jsonio import to_jsonable
 
 SCHEMA_VERSION = 2
 SCHEMA = """
@@ -128,8 +129,6 @@ def policy_hash(spec: str) -> str:
 
 # ---------------------------------------------------------------- helpers
 def _json(obj: Any) -> str:
-    from dexbench.evaluation.runner import to_jsonable
-
     return json.dumps(to_jsonable(obj), sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 

@@ -63,8 +63,8 @@ import numpy as np
 import yaml
 
 from dexbench.errors import DexBenchError
+from dexbench.evaluation.privilege import PRIVILEGED_ENV_KWARGS
 from dexbench.evaluation.provenance import tasks_info
-from dexbench.evaluation.runner import PRIVILEGED_ENV_KWARGS
 from dexbench.evaluation.summary import is_failed, summarise
 
 POLICY_TYPES = ("state", "vision", "privileged")

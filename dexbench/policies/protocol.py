@@ -416,7 +416,7 @@ def _value_to_wire(value: Any) -> Any:
 
 
 def task_info_to_wire(info: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """``info`` (the runner's `task_info`) as a JSON object plus arrays.
+    """``info`` (the evaluator's `task_info`: `dexbench.evaluation.episode`) as a JSON object plus arrays.
 
     Arrays travel as arrays named by their key; gym spaces as ``{"type", "shape", "dtype"}`` with
     Box bounds as arrays ``KEY.low`` / ``KEY.high``; slices (``obs_layout``) as ``[start, stop]``.

@@ -1,0 +1,156 @@
+"""One episode of a policy on a built env (`run_episode`), what the policy's ``reset`` receives
+(`task_info`) and building the env of a task (`open_env`: a build error is a message, not an
+exception).
+
+A policy that raises, or whose action the env rejects (wrong shape, NaN:
+`dexbench.errors.ActionError`), fails that episode only: it is recorded with its reason, the env's
+metrics up to that point and success counted as 0. With ``step_timeout_s``, a ``policy.act`` call
+slower than that fails its episode the same way (reason ``policy_timeout``: `StepDeadline`).
+Every record carries its task's ``fingerprint`` and ``object_mesh`` from the built env
+(`dexbench.evaluation.provenance.env_info`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from dexbench.errors import ActionError
+from dexbench.evaluation.deadline import PolicyTimeout, StepDeadline
+from dexbench.evaluation.privilege import has_simulator_access
+from dexbench.evaluation.provenance import env_info
+from dexbench.evaluation.records import build_error_message
+from dexbench.evaluation.summary import columns_for, success_keys
+from dexbench.timing import CONTROL_HZ
+
+
+def task_info(env: Any, seed: int | None = None) -> dict[str, Any]:
+    """What a policy's ``reset`` receives for ``env`` (a `DexEnv`)."""
+    return {
+        "task_id": env.task_id,
+        "observation_space": env.observation_space,
+        "action_space": env.action_space,
+        "control_hz": int(round(1.0 / env.control_dt)) if env.control_dt else CONTROL_HZ,
+        "horizon": int(env.horizon),
+        "obs_layout": dict(env.obs_layout),
+        "reference_actions": env.reference_actions.copy(),
+        "action_mode": env.action_mode,
+        "seed": seed,
+    }
+
+
+def open_env(tid: str, env_kwargs: dict[str, Any]) -> tuple[Any, str | None]:
+    """``(env, None)``, or ``(None, build error message)`` when ``make_env`` raises."""
+    from dexbench.tasks.factory import make_env
+
+    try:
+        return make_env(tid, **env_kwargs), None
+    except Exception as exc:  # AssetError, DataRootError, OSError, ...: the task fails, not the run
+        return None, build_error_message(exc)
+
+
+@dataclass
+class _Outcome:
+    """How an episode went so far: steps, return, and its error, end reason and metrics."""
+
+    steps: int = 0
+    ret: float = 0.0
+    error: str | None = None
+    reason: str | None = None
+    metrics: dict[str, float] | None = None
+
+    def fail(self, error: str, reason: str) -> None:
+        self.error, self.reason = error, reason
+
+
+def run_episode(env: Any, policy: Any, seed: int,
+                step_timeout_s: float | None = None) -> dict[str, Any]:
+    """One episode of ``policy`` on ``env``; failures are returned in the record, not raised."""
+    t0 = time.perf_counter()
+    obs, _ = env.reset(seed=seed)
+    out = _Outcome()
+    _reset_policy(env, policy, seed, out)
+    _play(env, policy, obs, step_timeout_s, out)
+    metrics = out.metrics if out.metrics is not None else _partial_metrics(env)
+    metrics["success"] = float(metrics.get(env.family.success_key, math.nan))
+    return {
+        "task_id": env.task_id,
+        "seed": int(seed),
+        "steps": out.steps,
+        "return": out.ret,
+        "wall_time_s": time.perf_counter() - t0,
+        "terminated_reason": out.reason,
+        "metrics": metrics,
+        "error": out.error,
+        **env_info(env),
+    }
+
+
+def _reset_policy(env: Any, policy: Any, seed: int, out: _Outcome) -> None:
+    """``policy.reset(task_info)`` (with the simulator for a privileged policy, e.g. the oracle,
+    which plans on the physics); a raise fails the episode."""
+    try:
+        if callable(getattr(policy, "reset", None)):
+            info = task_info(env, seed)
+            if has_simulator_access(policy):
+                info["env"] = env
+            policy.reset(info)
+    except Exception as exc:
+        out.fail(f"policy.reset raised {type(exc).__name__}: {exc}", "policy_error")
+
+
+def _play(env: Any, policy: Any, obs: Any, step_timeout_s: float | None, out: _Outcome) -> None:
+    """Step ``env`` with ``policy``'s actions until the episode ends or fails."""
+    with StepDeadline(step_timeout_s) as deadline:
+        while out.error is None:
+            action = _act(policy, obs, deadline, step_timeout_s, out)
+            if out.error is not None:
+                break
+            try:
+                obs, reward, terminated, truncated, info = env.step(action)
+            except ActionError as exc:
+                out.fail(f"invalid action at step {out.steps}: {exc}", "action_error")
+                break
+            except Exception as exc:  # e.g. an action numpy cannot convert
+                out.fail(f"env.step raised {type(exc).__name__} at step {out.steps}: {exc}",
+                         "action_error")
+                break
+            out.steps += 1
+            out.ret += float(reward)
+            if terminated or truncated:
+                out.metrics = dict(info["episode_metrics"])
+                out.reason = info.get("terminated_reason", "terminated" if terminated else "horizon")
+                break
+
+
+def _act(policy: Any, obs: Any, deadline: StepDeadline, step_timeout_s: float | None,
+         out: _Outcome) -> Any:
+    """``policy.act(obs)`` within the step deadline; a raise or a timeout fails the episode."""
+    try:
+        deadline.arm()
+        try:
+            return policy.act(obs)
+        finally:
+            deadline.disarm()
+    except PolicyTimeout:
+        out.fail(f"policy.act took longer than step_timeout_s={step_timeout_s:g} s at step "
+                 f"{out.steps}", "policy_timeout")
+    except Exception as exc:
+        out.fail(f"policy.act raised {type(exc).__name__} at step {out.steps}: {exc}",
+                 "policy_error")
+    return None
+
+
+def _partial_metrics(env: Any) -> dict[str, float]:
+    """Metrics of an episode the evaluator stopped (a policy or action error): the env's, scored
+    over the whole horizon (the frames not reached count as failures, `dexbench.metrics.horizon`),
+    with the family's success metrics 0."""
+    try:
+        metrics = dict(env.episode_metrics())
+    except Exception:  # the record may be unusable; report what we can
+        metrics = {key: float("nan") for key in columns_for([env.task_id])}
+    for key in (*success_keys(env.family.name), env.family.success_key):
+        metrics[key] = 0.0
+    return metrics
