@@ -29,7 +29,7 @@ from dexbench.evaluation import (
     run_episode,
     summarise,
 )
-from dexbench.evaluation.parallel import plan_chunks
+from dexbench.evaluation.scheduler import plan_chunks
 from dexbench.evaluation.store import config_key
 
 TASKS = ["DexBench/Relocate-mustard-v1", "DexBench/Relocate-banana-v1"]
@@ -377,7 +377,7 @@ def test_hung_worker_is_killed(tmp_path, workers):
 
 
 def test_episode_deadline():
-    from dexbench.evaluation.parallel import EPISODE_MARGIN_S, STEP_MARGIN_S, episode_deadline
+    from dexbench.evaluation.scheduler import EPISODE_MARGIN_S, STEP_MARGIN_S, episode_deadline
 
     assert episode_deadline(100, None, None) is None  # no step timeout, no episode timeout
     assert episode_deadline(100, 0.5, 30) == 30.0  # explicit wins

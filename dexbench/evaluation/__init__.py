@@ -1,7 +1,12 @@
 """Evaluation: run policies on tasks and summarise the metrics (`evaluate`, `write_json`), the
 SQLite results store (`ResultsStore`), worker processes (``evaluate(..., workers=N)``),
 bootstrap summaries (`summarise`, `markdown_table`, `is_failed`) and the provenance of a result
-(`dexbench.evaluation.provenance`)."""
+(`dexbench.evaluation.provenance`).
+
+The modules, bottom first (docs/ARCHITECTURE.md): `summary`, `provenance`, `jsonio`, `records`,
+`deadline`, `privilege`, `task_ids`, `progress`; `episode` (one episode); `store`; `worker` (the
+worker side) and `scheduler` (the parent side) of the worker backends; their transports
+`parallel` (processes) and `ray_backend` (Ray); `runner` (`evaluate`)."""
 
 from dexbench.evaluation.episode import run_episode, task_info
 from dexbench.evaluation.jsonio import read_json, to_jsonable, write_json

@@ -7,17 +7,14 @@ CPUs (no dashboard, worker logs not forwarded) and shuts it down at the end; a R
 initialised in this process (``ray.init`` by the caller) is used as it is. A dead ``host:port``
 address is reported at once (Ray itself retries one for minutes).
 
-The semantics are the process backend's (`dexbench.evaluation.parallel`), from the same parts:
-`plan_chunks` cuts the jobs into chunks of consecutive seeds of one task, ``workers`` actors (one
-CPU each) each hold an `EpisodeRunner` (the policy and the last few envs) and take the next chunk
-when idle. The parent drives each actor one call at a time — ``prepare(task)`` (build or reuse
-the env: no deadline, so a cold asset cache is not a hang), then ``run(task, seed)`` (one
-episode) — and yields every record as it arrives, so `evaluate` stores it and reports progress
-at once. An actor that dies during an episode fails it as ``worker_crash``; one whose episode
-overruns `episode_deadline` is killed and the episode failed as ``worker_hung``; either way a
-fresh actor gets the rest of the chunk. A task whose env cannot be built fails each of its
-episodes with reason ``build_error`` (`EpisodeRunner`); any other exception outside an episode
-(the policy cannot be loaded) stops the evaluation with `WorkerError`.
+The semantics are the process backend's: the same episode scheduler
+(`dexbench.evaluation.scheduler`: chunks, restarts, the watchdog, the crash and hung records)
+drives ``workers`` actors (one CPU each) through `RayTransport`. Each actor holds an
+`EpisodeRunner` (the policy and the last few envs); the transport runs an episode the scheduler
+sends as two actor calls — ``prepare(task)`` (build or reuse the env: no deadline, so a cold
+asset cache is not a hang; its return is `Started`), then ``run(task, seed)`` (one episode: its
+record is `Finished`). An actor that dies is `Died` (its episode a ``worker_crash``); a task
+error outside an episode (the policy cannot be loaded) is `Fatal`.
 
 On a cluster of other machines, each node needs dexbench and its dependencies installed (the
 same version), the shared data under the same ``DEXBENCH_DATA`` and a ``file.py:attr`` policy at
@@ -26,26 +23,26 @@ the same absolute path (relative paths are made absolute here, from the current 
 
 from __future__ import annotations
 
-import collections
 import os
 import site
-import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from dexbench.errors import DexBenchError
-from dexbench.evaluation.parallel import (
-    MAX_RESTARTS,
-    EpisodeRunner,
+from dexbench.evaluation.scheduler import (
+    Died,
+    EpisodeScheduler,
+    Event,
+    Fatal,
+    Finished,
     Job,
+    Ready,
+    Started,
     WorkerError,
-    crash_record,
-    episode_deadline,
-    hung_record,
-    plan_chunks,
 )
+from dexbench.evaluation.worker import EpisodeRunner
 
 INSTALL_HINT = 'pip install "dexbench[distributed]"'
 
@@ -155,140 +152,96 @@ def connect(ray: Any, workers: int, address: str | None = None) -> bool:
     return True
 
 
-class _Slot:
-    """One actor and what the parent asked of it."""
-
-    def __init__(self, actor: Any, start_ref: Any) -> None:
-        self.actor = actor
-        self.phase = "starting"  # starting | idle | preparing | running
-        self.ref: Any = start_ref
-        self.chunk: collections.deque[Job] = collections.deque()
-        self.limit: float | None = None
-        self.t0 = 0.0
-
-
 def run_ray(jobs: Sequence[Job], policy_spec: str, env_kwargs: dict[str, Any], workers: int,
             step_timeout_s: float | None = None, episode_timeout_s: float | None = None,
             address: str | None = None) -> Iterator[dict[str, Any]]:
     """Run ``jobs`` on ``workers`` Ray actors; yield each episode record as it finishes."""
     ray = import_ray()
-    from ray.exceptions import RayActorError, RayTaskError
-
     spec = _absolute_spec(policy_spec)
     started = connect(ray, workers, address)
-    actor_cls = ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)(RayWorker)
-    queue: collections.deque[list[Job]] = collections.deque(plan_chunks(jobs, workers))
-    n_actors = max(1, min(int(workers), len(queue)))
-    slots: list[_Slot] = []
-    by_ref: dict[Any, _Slot] = {}
-    remaining, seen, restarts = len(jobs), set(), 0
+    transport = RayTransport(ray, spec, env_kwargs, step_timeout_s, shutdown=started)
+    yield from EpisodeScheduler(transport, jobs, workers, step_timeout_s, episode_timeout_s).run()
 
-    def spawn() -> None:
-        actor = actor_cls.remote()
-        slot = _Slot(actor, actor.start.remote(spec, env_kwargs, step_timeout_s))
-        slots.append(slot)
-        by_ref[slot.ref] = slot
 
-    def advance(slot: _Slot) -> None:
-        """Give the slot its next call: the next episode of its chunk, else the next chunk."""
-        if not slot.chunk and queue:
-            slot.chunk.extend(queue.popleft())
-        if not slot.chunk:
-            slot.phase, slot.ref = "idle", None
-            return
-        slot.phase, slot.ref = "preparing", slot.actor.prepare.remote(slot.chunk[0][0])
-        by_ref[slot.ref] = slot
+class RayTransport:
+    """The scheduler's `Transport` over Ray actors (`RayWorker`), one call in flight per actor."""
 
-    def retire(slot: _Slot) -> None:
-        """Drop a dead or killed actor; its chunk's rest goes back on the queue."""
-        if slot.ref is not None:
-            by_ref.pop(slot.ref, None)
-        slot.phase, slot.ref = "dead", None
-        try:
-            ray.kill(slot.actor, no_restart=True)
-        except Exception:
-            pass
-        rest = [job for job in slot.chunk if job not in seen]
-        slot.chunk.clear()
-        if rest:
-            queue.append(rest)
+    def __init__(self, ray: Any, policy_spec: str, env_kwargs: dict[str, Any],
+                 step_timeout_s: float | None, shutdown: bool = False) -> None:
+        self.ray = ray
+        self.actor_cls = ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)(RayWorker)
+        self.args = (policy_spec, dict(env_kwargs), step_timeout_s)
+        self.shutdown = shutdown  # this run started Ray, so it stops it
+        self.actors: dict[int, Any] = {}  # the live ones
+        self.calls: dict[Any, tuple[int, str, Job | None]] = {}  # ref -> (worker, method, job)
+        self.events: list[Event] = []  # reported at the next poll
 
-    def finish(key: Job, rec: dict[str, Any]) -> dict[str, Any] | None:
-        nonlocal remaining
-        if key in seen:
-            return None
-        seen.add(key)
-        remaining -= 1
-        return rec
+    def start(self, worker: int) -> None:
+        actor = self.actors[worker] = self.actor_cls.remote()
+        self.calls[actor.start.remote(*self.args)] = (worker, "start", None)
 
-    try:
-        for _ in range(n_actors):
-            spawn()
-        while remaining:
-            refs = list(by_ref)
-            if not refs:  # every actor idle with episodes unaccounted for: a bug, not a hang
-                raise WorkerError(f"Ray backend: {remaining} episodes left but no worker has any "
-                                  "work: please report this")
-            done, _ = ray.wait(refs, num_returns=1, timeout=0.25)
-            for ref in done:
-                slot = by_ref.pop(ref)
-                try:
-                    value = ray.get(ref)
-                except RayTaskError as exc:  # outside an episode: the policy failed to load
-                    cause = exc.cause if getattr(exc, "cause", None) is not None else exc
-                    raise WorkerError(f"Ray worker: {type(cause).__name__}: {cause}",
-                                      str(exc)) from None
-                except RayActorError as exc:
-                    why = type(exc).__name__
-                    if slot.phase == "starting":
-                        raise WorkerError(f"a Ray worker died while starting ({why}): "
-                                          f"{str(exc).splitlines()[0]}") from None
-                    if slot.chunk:  # the episode it ran (or the first of its chunk)
-                        key = slot.chunk.popleft()
-                        rec = finish(key, crash_record(*key, f"Ray: {why}"))
-                        if rec is not None:
-                            yield rec
-                    retire(slot)
-                    if remaining:
-                        restarts += 1
-                        if restarts > MAX_RESTARTS:
-                            raise WorkerError(f"{restarts} Ray workers died (last: {why}): run "
-                                              "with --workers 1 to see why") from None
-                        spawn()
-                    continue
-                if slot.phase == "preparing":
-                    tid, seed = slot.chunk[0]
-                    slot.limit = episode_deadline(int(value), step_timeout_s, episode_timeout_s)
-                    slot.phase, slot.t0 = "running", time.monotonic()
-                    slot.ref = slot.actor.run.remote(tid, seed)
-                    by_ref[slot.ref] = slot
-                    continue
-                if slot.phase == "running":
-                    key = slot.chunk.popleft()
-                    rec = finish(key, value)
-                    if rec is not None:
-                        yield rec
-                advance(slot)  # after "starting" or an episode
-            now = time.monotonic()
-            for slot in slots:  # the watchdog
-                if slot.phase == "running" and slot.limit is not None and now - slot.t0 > slot.limit:
-                    key = slot.chunk.popleft()
-                    limit = slot.limit
-                    retire(slot)
-                    rec = finish(key, hung_record(*key, limit))
-                    if rec is not None:
-                        yield rec
-                    if remaining:
-                        spawn()
-            for slot in slots:  # chunks put back by a retired actor go to idle ones
-                if slot.phase == "idle" and queue:
-                    advance(slot)
-    finally:
-        for slot in slots:
-            if slot.phase != "dead":
-                try:
-                    ray.kill(slot.actor, no_restart=True)
-                except Exception:
-                    pass
-        if started:
-            ray.shutdown()
+    def send(self, worker: int, job: Job) -> None:
+        self.calls[self.actors[worker].prepare.remote(job[0])] = (worker, "prepare", job)
+
+    def poll(self, timeout: float) -> list[Event]:
+        from ray.exceptions import RayActorError, RayTaskError
+
+        events, self.events = self.events, []
+        if events or not self.calls:
+            return events
+        done, _ = self.ray.wait(list(self.calls), num_returns=1, timeout=timeout)
+        for ref in done:
+            worker, method, job = self.calls.pop(ref)
+            try:
+                value = self.ray.get(ref)
+            except RayTaskError as exc:  # outside an episode: the policy failed to load
+                cause = exc.cause if getattr(exc, "cause", None) is not None else exc
+                events.append(Fatal(worker, f"Ray worker: {type(cause).__name__}: {cause}",
+                                    str(exc)))
+            except RayActorError as exc:
+                self._drop(worker)
+                events.append(Died(worker, f"Ray: {type(exc).__name__}", exc))
+            else:
+                events.append(self._returned(worker, method, job, value))
+        return events
+
+    def _returned(self, worker: int, method: str, job: Job | None, value: Any) -> Event:
+        """The event of a call that returned; after ``prepare``, the episode's ``run`` call."""
+        if method == "start":
+            return Ready(worker)
+        if method == "prepare":
+            assert job is not None
+            self.calls[self.actors[worker].run.remote(*job)] = (worker, "run", job)
+            return Started(worker, int(value))
+        return Finished(worker, value)
+
+    def _drop(self, worker: int) -> None:
+        """Kill the actor (if alive) and forget its calls."""
+        for ref in [r for r, (w, _, _) in self.calls.items() if w == worker]:
+            del self.calls[ref]
+        actor = self.actors.pop(worker, None)
+        if actor is not None:
+            try:
+                self.ray.kill(actor, no_restart=True)
+            except Exception:
+                pass
+
+    def kill(self, worker: int) -> bool:
+        self._drop(worker)
+        self.events.append(Died(worker, "Ray: killed"))
+        return True
+
+    def close(self, complete: bool) -> None:
+        for worker in list(self.actors):
+            self._drop(worker)
+        if self.shutdown:
+            self.ray.shutdown()
+
+    def died_while_starting(self, event: Died) -> WorkerError:
+        exc = event.detail
+        return WorkerError(f"a Ray worker died while starting ({type(exc).__name__}): "
+                           f"{str(exc).splitlines()[0]}")
+
+    def died_too_often(self, restarts: int, event: Died) -> WorkerError:
+        return WorkerError(f"{restarts} Ray workers died (last: {type(event.detail).__name__}): "
+                           "run with --workers 1 to see why")
