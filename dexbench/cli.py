@@ -30,11 +30,18 @@ EXIT_FAILED_EPISODES = 3
 
 
 def _parser() -> argparse.ArgumentParser:
-    from dexbench.references.catalogue import SOURCE_MESH  # the reference sources
-
     p = argparse.ArgumentParser(prog="dexbench", description="DexBench: dexterous-hand benchmark")
     sub = p.add_subparsers(dest="command", required=True,
                            metavar="{list,info,evaluate,report,certify,ablate,leaderboard,data}")
+    for add in (_add_list, _add_info, _add_data, _add_ablate, _add_evaluate, _add_certify,
+                _add_report, _add_leaderboard):
+        add(sub)
+    return p
+
+
+def _add_list(sub: Any) -> None:
+    """``dexbench list``: task ids, filtered."""
+    from dexbench.references.catalogue import SOURCE_MESH  # the reference sources
 
     ls = sub.add_parser("list", help="print task ids, one per line")
     ls.add_argument("--family", help="e.g. Relocate")
@@ -48,9 +55,15 @@ def _parser() -> argparse.ArgumentParser:
                     help="append '  [menagerie]' to ids that need a Menagerie model")
     ls.add_argument("--count", action="store_true", help="print only the number of ids")
 
+
+def _add_info(sub: Any) -> None:
+    """``dexbench info ID``: a task card."""
     info = sub.add_parser("info", help="print a task card (builds the env)")
     info.add_argument("task_id", metavar="ID")
 
+
+def _add_data(sub: Any) -> None:
+    """``dexbench data import``: datasets into references."""
     data = sub.add_parser("data", help="dataset tools")
     data_sub = data.add_subparsers(dest="data_command", required=True)
     imp = data_sub.add_parser("import", help="convert a dataset into DexBench references")
@@ -60,6 +73,9 @@ def _parser() -> argparse.ArgumentParser:
     imp.add_argument("--out", type=Path, default=None,
                      help="output folder (default <cache>/imported/<format>, registered as tasks)")
 
+
+def _add_ablate(sub: Any) -> None:
+    """``dexbench ablate``: PPO per (task, reward, seed)."""
     ab = sub.add_parser("ablate", help="train PPO per (task, reward, seed); score by task success")
     abt = ab.add_mutually_exclusive_group(required=True)
     abt.add_argument("--tasks", nargs="+", metavar="ID", help="task ids")
@@ -74,6 +90,9 @@ def _parser() -> argparse.ArgumentParser:
     ab.add_argument("--action-mode", choices=("absolute", "residual"), default="residual")
     ab.add_argument("--out", type=Path, default=Path("results/ablation"))
 
+
+def _add_evaluate(sub: Any) -> None:
+    """``dexbench evaluate``: a policy on tasks (`dexbench.evaluation.runner.evaluate`)."""
     ev = sub.add_parser("evaluate", help="run a policy on tasks and write a JSON report",
                         epilog=EVALUATE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     which = ev.add_mutually_exclusive_group(required=True)
@@ -113,6 +132,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="with --backend ray: the cluster to join (default RAY_ADDRESS, else a local "
                          "instance with --workers CPUs)")
 
+
+def _add_certify(sub: Any) -> None:
+    """``dexbench certify``: the privileged oracle on tasks."""
     cert = sub.add_parser("certify", help="run the privileged oracle; certify solvable tasks")
     certw = cert.add_mutually_exclusive_group(required=True)
     certw.add_argument("--suite", metavar="NAME", help="every task of a suite")
@@ -138,6 +160,9 @@ def _parser() -> argparse.ArgumentParser:
     cert.add_argument("--horizon", type=_positive_int, default=None,
                       help="oracle planning horizon (control steps)")
 
+
+def _add_report(sub: Any) -> None:
+    """``dexbench report``: the summary of a results file."""
     rep = sub.add_parser("report", help="print the Markdown summary of a results file")
     rep.add_argument("results", type=Path, metavar="RESULTS",
                      help="a JSON report (evaluate --json) or a SQLite store (evaluate --store)")
@@ -145,6 +170,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="the store's run to report (default: the latest)")
     rep.add_argument("--runs", action="store_true", help="list the store's runs instead")
 
+
+def _add_leaderboard(sub: Any) -> None:
+    """``dexbench leaderboard build``."""
     lb = sub.add_parser("leaderboard", help="validate leaderboard submissions and render the page")
     lb_sub = lb.add_subparsers(dest="leaderboard_command", required=True)
     lbb = lb_sub.add_parser("build", help="validate submissions/, write README.md, index.html, plots/")
@@ -152,8 +180,6 @@ def _parser() -> argparse.ArgumentParser:
                      help="the leaderboard folder (default: ./leaderboard)")
     lbb.add_argument("--check", action="store_true",
                      help="write nothing; fail if a submission is rejected or the page is out of date")
-    return p
-
 
 def _int_at_least(minimum: int, why: str):
     """An argparse type: an integer >= ``minimum`` (``why`` says what the bound is for)."""
@@ -387,15 +413,11 @@ def _summary_table(summary: dict[str, Any]) -> str:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from dexbench.errors import DexBenchError
     from dexbench.evaluation import ConsoleProgress, evaluate, markdown_table, write_json
+    from dexbench.evaluation.runner import check_resume
 
-    if args.backend == "ray":
-        from dexbench.evaluation.ray_backend import import_ray
-
-        import_ray()  # a missing extra: one line, before any work
-    elif args.ray_address:
+    if args.backend != "ray" and args.ray_address:  # (evaluate checks the Ray extra itself)
         raise DexBenchError("--ray-address needs --backend ray")
-    if args.resume and args.store is None:
-        raise DexBenchError("--resume needs --store DB (the results file to resume)")
+    check_resume(args.resume, args.store, cli=True)
     seed, episodes, suite = args.seed, args.episodes, None
     if args.suite:
         from dexbench.suites import check_available, load_suite
@@ -569,7 +591,7 @@ def _cmd_ablate(args: argparse.Namespace) -> int:
         check_available(suite, suite.tasks)
         tasks = list(suite.tasks)
     else:
-        from dexbench.evaluation.runner import normalise_task_ids
+        from dexbench.evaluation.task_ids import normalise_task_ids
 
         tasks = normalise_task_ids(args.tasks)
     ablate(tasks, args.rewards, args.steps, list(range(args.seeds)), args.out,
