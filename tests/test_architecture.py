@@ -28,6 +28,17 @@ LAYERS = (
     ("cli", "__main__", "_gym_hook"),
 )
 
+#: The evaluation package's own layers, bottom first (docs/ARCHITECTURE.md): records and their
+#: helpers, one episode, the two sides of the worker backends, their transports, `evaluate`.
+EVALUATION_LAYERS = (
+    ("summary", "provenance", "jsonio", "records", "deadline", "privilege", "task_ids", "progress",
+     "store"),
+    ("episode",),
+    ("worker", "scheduler"),
+    ("parallel", "ray_backend"),
+    ("runner", "ablate", "fragility", "__init__"),
+)
+
 #: Violations still in the tree (issue "A house that is easy to change"), with the reason.
 KNOWN = {
     # The built-in demonstrator records its grasp by playing it in DexEnv; the shipped data makes
@@ -134,3 +145,20 @@ def test_imports_are_read_from_every_form():
            "def f():\n    from dexbench.policies.oracle import OraclePolicy\n")
     assert imports(src) == {"dexbench.tasks.env", "dexbench.paths", "dexbench.rewards",
                             "dexbench.policies.oracle"}
+
+
+def evaluation_layer(module: str) -> int:
+    name = module.split(".")[2] if module.count(".") >= 2 else "__init__"
+    for i, names in enumerate(EVALUATION_LAYERS):
+        if name in names:
+            return i
+    raise AssertionError(f"{module}: not in any layer of tests/test_architecture.py "
+                         "EVALUATION_LAYERS (add it there, and to docs/ARCHITECTURE.md)")
+
+
+def test_the_evaluation_package_imports_go_down_its_own_layers():
+    inside = {a: {b for b in bs if b.startswith("dexbench.evaluation")}
+              for a, bs in graph().items() if a.startswith("dexbench.evaluation")}
+    up = sorted((a, b) for a, bs in inside.items() for b in bs
+                if evaluation_layer(b) > evaluation_layer(a))
+    assert not up, f"upward imports inside dexbench.evaluation: {up}"
