@@ -178,6 +178,7 @@ def test_a_record_that_comes_after_the_kill_is_kept():
     t = FakeTransport(late={late})
     recs = {(r["task_id"], r["seed"]): r for r in run(t, episode_timeout_s=0.05)}
     assert recs[late]["error"] is None and recs[late]["worker"] == 0  # not a hung record
+    assert all(r["error"] is None for r in recs.values())  # and no other episode is blamed
     assert not [job for w, job in t.sent if w == 0 and job != late]  # nothing more sent to it
     assert sorted(recs) == JOBS
 

@@ -274,9 +274,9 @@ class EpisodeScheduler:
             w.t0 = time.monotonic()
         elif isinstance(event, Finished):
             if w.busy:
-                w.busy = False
-                yield from self._finish(w.chunk.popleft(), event.record)
-                self._advance(event.worker)
+                w.busy, job = False, w.chunk.popleft()
+                self._advance(event.worker)  # the next episode first: storing this one takes time
+                yield from self._finish(job, event.record)
         elif isinstance(event, Died):
             yield from self._died(event)
         elif isinstance(event, Fatal):
