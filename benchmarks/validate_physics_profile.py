@@ -18,7 +18,7 @@ import statistics
 from collections import defaultdict
 from pathlib import Path
 
-from dexbench.evaluation.runner import evaluate, to_jsonable
+from dexbench.evaluation import evaluate, to_jsonable
 from dexbench.suites import load_suite
 
 ERRORS = ("E_o_cm", "E_h_cm", "E_t_cm", "E_r_deg", "ADD_AUC", "lift_cm", "target_distance_cm",
