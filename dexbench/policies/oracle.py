@@ -185,12 +185,7 @@ class OraclePolicy:
                              "action_mode='absolute'")
         self.env = env
         s = self.settings
-        m = env.model
-        self._datas = [mujoco.MjData(m) for _ in range(self._threads)]
-        self._kin = mujoco.MjData(m)
-        self._models = [m] * s.samples
         self._rng = np.random.default_rng([s.seed, int(task_info.get("seed") or 0)])
-        nu = len(env.index.actuators)
         # Public, read-only views: this episode's reference and where things sit in the state.
         self._ref, self._layout = env.episode_reference(), env.state_layout
         self._pregrasp, self._start_opos = env.pregrasp_mask, env.start_object_pos
@@ -199,9 +194,18 @@ class OraclePolicy:
         self._lo, self._hi = self._layout.ctrl_lo, self._layout.ctrl_hi
         self._mid, self._half = (self._hi + self._lo) / 2.0, (self._hi - self._lo) / 2.0
         self._ref_u = self._ref.targets  # (horizon + 1, nu)
+        self._basis = self._noise_basis(env)
+        self._allocate(env)
+        self._choose_terms(env)
+
+    def _noise_basis(self, env: Any) -> np.ndarray:
+        """(D, nu): one row per noise dimension, its std included — individual noise on the arm
+        and the palm/wrist (control units per knot), and one finger synergy per link group along
+        the reference closure."""
+        s = self.settings
+        nu = len(env.index.actuators)
         groups, slide = _actuator_groups(env)
         arm = groups < 0
-        # Individual noise (arm + palm/wrist), in control units per knot.
         sigma = np.zeros(nu)
         sigma[arm & slide] = s.arm_slide_sigma
         sigma[arm & ~slide] = s.arm_hinge_sigma
@@ -209,7 +213,6 @@ class OraclePolicy:
         sigma[wrist] = s.wrist_sigma * self._half[wrist]
         individual = np.flatnonzero(arm | wrist)
         basis = [np.eye(nu)[i] * sigma[i] for i in individual]
-        # Finger synergies along the reference closure.
         ref = self._ref_u
         for g in range(1, len(LINK_GROUPS)):
             sel = groups == g
@@ -221,12 +224,19 @@ class OraclePolicy:
             if np.linalg.norm(d) < 1e-6:
                 d = np.where(sel, 0.5 * self._half, 0.0)
             basis.append(d * s.synergy_sigma)
-        self._basis = np.asarray(basis)  # (D, nu), one row per noise dimension (std included)
+        return np.asarray(basis)
+
+    def _allocate(self, env: Any) -> None:
+        """Rollout scratch data, the knot interpolation and the plan and state buffers."""
+        s, m = self.settings, env.model
+        self._datas = [mujoco.MjData(m) for _ in range(self._threads)]
+        self._kin = mujoco.MjData(m)
+        self._models = [m] * s.samples
         t = np.linspace(0.0, 1.0, s.horizon)
         kt = np.linspace(0.0, 1.0, s.knots)
         # (H, knots) linear interpolation weights from knots to control steps.
         self._interp = np.stack([np.interp(t, kt, np.eye(s.knots)[j]) for j in range(s.knots)], 1)
-        self._plan = np.zeros((s.horizon, nu))  # offsets from the reference targets
+        self._plan = np.zeros((s.horizon, len(env.index.actuators)))  # offsets from the targets
         self._k = 0
         self._full_ctrl = np.zeros((s.samples, s.horizon * env.n_substeps, m.nu))
         nstate = mujoco.mj_stateSize(m, _STATE)
@@ -236,8 +246,12 @@ class OraclePolicy:
         self._qvel = slice(1 + m.nq, 1 + m.nq + m.nv)
         self._gravity = m.opt.gravity.copy()
         self.last_cost = math.nan
-        # A physical reference replays exactly only from its nominal start: once the start is
-        # perturbed the hand must be kept on the (moved) reference by the joint and grasp terms.
+
+    def _choose_terms(self, env: Any) -> None:
+        """The cost weights and the planning mode. A physical reference replays exactly only from
+        its nominal start: once the start is perturbed the hand must be kept on the (moved)
+        reference by the joint and grasp terms."""
+        s = self.settings
         draw = env.start_draw
         perturbed = bool(draw.get("object_yaw") or draw.get("task_yaw") is not None)
         physical = (bool(env.reference.meta.get("physical", False)) and s.trust_physical
