@@ -39,13 +39,9 @@ EVALUATION_LAYERS = (
     ("runner", "ablate", "fragility", "__init__"),
 )
 
-#: Violations still in the tree (issue "A house that is easy to change"), with the reason.
-KNOWN = {
-    # The built-in demonstrator records its grasp by playing it in DexEnv; the shipped data makes
-    # this the builder's path only. To fix: play it with assets (scene, actuation) alone.
-    ("up", "dexbench.references.synthetic", "dexbench.tasks.env"),
-    ("up", "dexbench.references.synthetic", "dexbench.tasks.relocate"),
-}
+#: Violations still in the tree (issue "A house that is easy to change"), each with its reason;
+#: none now (the last, the built-in demonstrator playing its grasp in DexEnv, is fixed).
+KNOWN: set[tuple[str, ...]] = set()
 
 
 def module_name(path: Path, root: Path) -> str:
@@ -133,10 +129,13 @@ def test_imports_go_down_and_make_no_cycle():
 def test_the_check_catches_an_upward_import_and_a_cycle():
     edges = graph()
     edges["dexbench.metrics.relocate"] = edges["dexbench.metrics.relocate"] | {"dexbench.tasks.env"}
+    # the built-in demonstrator once played its grasp in DexEnv: that edge is caught again
+    edges["dexbench.references.synthetic"] = edges["dexbench.references.synthetic"] | {"dexbench.tasks.env"}
     edges["dexbench.rewards.base"] = edges["dexbench.rewards.base"] | {"dexbench.rewards.position"}
     edges["dexbench.rewards.position"] = edges["dexbench.rewards.position"] | {"dexbench.rewards.base"}
     found = violations(edges) - KNOWN
     assert ("up", "dexbench.metrics.relocate", "dexbench.tasks.env") in found
+    assert ("up", "dexbench.references.synthetic", "dexbench.tasks.env") in found
     assert any(v[0] == "cycle" and "dexbench.rewards.base" in v for v in found)
 
 

@@ -61,6 +61,8 @@ class ActuatorMap:
                     self._damp_col[r] = col
         self.lo = m.actuator_ctrlrange[actuators, 0]
         self.hi = m.actuator_ctrlrange[actuators, 1]
+        #: centre and half width of each control range: normalised actions map onto them
+        self.mid, self.half = (self.hi + self.lo) / 2.0, (self.hi - self.lo) / 2.0
 
     def _lengths(self, q: np.ndarray) -> np.ndarray:
         # Exact for joint servos: A's rows are unit vectors and the offset is 0.
@@ -76,3 +78,20 @@ class ActuatorMap:
         u = self.scale * self._lengths(q) + self.bias + self.vel * ldot
         u = u + self.damp * qdot[:, self._damp_col]
         return np.clip(u, self.lo, self.hi)
+
+    def tracking(self, q: np.ndarray, dt: float, hold: np.ndarray) -> np.ndarray:
+        """Controls (N, nu) that track the joint trajectory ``q`` (N, nq), one frame every ``dt``
+        s: `targets` with the velocity by central differences (`numpy.gradient`), zero on the
+        ``hold`` frames ((N,) bool: those that hold the last pose)."""
+        qdot = np.gradient(q, axis=0) / dt if len(q) > 1 else np.zeros_like(q)
+        qdot[hold] = 0.0
+        return self.targets(q, qdot)
+
+    def actions(self, controls: np.ndarray) -> np.ndarray:
+        """The normalised float32 actions (-1 and 1 at the ends of each control range) that
+        command ``controls``."""
+        return ((controls - self.mid) / self.half).astype(np.float32)
+
+    def controls(self, actions: np.ndarray) -> np.ndarray:
+        """The controls that normalised ``actions`` command (float64, not clipped)."""
+        return self.mid + actions.astype(np.float64) * self.half

@@ -5,7 +5,8 @@ A reference is generated deterministically on this machine (no data needed):
 2. a scripted Adroit joint trajectory: approach from above (``APPROACH`` frames), close the
    fingers (``CLOSE``), lift and carry to a goal 15–30 cm away (``CARRY``), hold (``HOLD``);
    the palm follows straight lines (inverse kinematics of the arm slides, palm facing down);
-3. that joint trajectory is *played* in DexBench's own physics, exactly as the ``replay``
+3. that joint trajectory is *played* in DexBench's own physics (`played_motion`: the start and
+   control steps of `dexbench.assets.play`, which `DexEnv` runs too), exactly as the ``replay``
    baseline plays it, and the object motion the physics produced becomes the reference's object
    trajectory. So ``replay`` reproduces the reference (bit for bit: physics is deterministic).
 
@@ -26,9 +27,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from dexbench.assets import play
+from dexbench.assets.actuation import ActuatorMap
 from dexbench.geometry import yaw_quat
 from dexbench.references.reference import Reference
-from dexbench.timing import FPS
+from dexbench.timing import FPS, N_SUBSTEPS
 
 GENERATOR_VERSION = 2
 MIN_CARRY = 0.8  # fraction of the intended carry a played grasp must achieve to count as physical
@@ -154,6 +157,65 @@ def _keypoints(model: mujoco.MjModel, qadr: np.ndarray, sites: np.ndarray,
     return out
 
 
+def _scene(object_short: str, mesh: str):
+    """The demonstrator's scene: the Adroit and the object (model, `SceneIndex`, hand, asset)."""
+    from dexbench.assets.hands import get_hand
+    from dexbench.assets.objects import load_object
+    from dexbench.assets.scene import build_scene
+
+    hand = get_hand("adroit")
+    asset = load_object(object_short, mesh=mesh)
+    model, index = build_scene(hand, [asset])
+    return model, index, hand, asset
+
+
+def played_motion(model: mujoco.MjModel, index, qpos: np.ndarray, start: np.ndarray,
+                  quat: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Play the joint trajectory ``qpos`` (T, nq) from the object resting at ``start``/``quat``,
+    as `DexEnv`'s ``replay`` plays a reference from its nominal start (`dexbench.assets.play`:
+    the start hold and settling, then frame k's float32 replay action at control step k).
+    Returns the object's positions (T, 3) and wxyz quaternions (T, 4): ``start``/``quat`` at frame
+    0 (the reference's start, not the settled pose), then after each step. A physics blow-up
+    raises RuntimeError naming ``what``."""
+    T = len(qpos)
+    amap = ActuatorMap(model, index.robot_qpos, index.robot_dof, index.actuators)
+    actions = amap.actions(amap.tracking(qpos, model.opt.timestep * N_SUBSTEPS,
+                                         np.arange(T) == T - 1))
+    start_qpos = play.clip_to_ranges(model, index.robot_dof, qpos[0])
+    play.route_mujoco_warnings()
+    data = mujoco.MjData(model)
+    data.qpos[index.robot_qpos] = start_qpos
+    data.ctrl[index.actuators] = amap.static(start_qpos)  # hold the start pose while it settles
+    a = index.object_qpos[0]
+    data.qpos[a : a + 3], data.qpos[a + 3 : a + 7] = start, quat
+    play.settle(model, data, index, start_qpos)
+    state = np.empty(mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_INTEGRATION))
+    mujoco.mj_getState(model, data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+    mujoco.mj_resetData(model, data)  # as `DexEnv.reset` restores its start state
+    mujoco.mj_setState(model, data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+    mujoco.mj_forward(model, data)
+    pos, rot = [start], [quat]
+    for k in range(1, T):
+        act = np.minimum(np.maximum(actions[k].astype(np.float64), -1.0), 1.0)  # as `DexEnv.step`
+        data.ctrl[index.actuators] = amap.controls(act)
+        warnings = data.warning.number[play.BAD_STATE].tolist()
+        mujoco.mj_step(model, data, nstep=N_SUBSTEPS)
+        if data.warning.number[play.BAD_STATE].tolist() != warnings:
+            raise RuntimeError(f"{what}: {play.unstable(k)}")
+        pos.append(data.qpos[a : a + 3].copy())
+        rot.append(data.qpos[a + 3 : a + 7].copy())
+    return np.array(pos), np.array(rot)
+
+
+def _rigid_with_palm(start: np.ndarray, palm: np.ndarray) -> np.ndarray:
+    """The ideal object positions (T, 3): at ``start``, then rigid with the palm (T, 3) from the
+    end of the closing phase."""
+    grasped = APPROACH + CLOSE - 1
+    pos = np.repeat(start[None], len(palm), 0)
+    pos[grasped:] += palm[grasped:] - palm[grasped]
+    return pos
+
+
 def demonstrate(object_short: str, p: GraspParams, physical_only: bool = False,
                 mesh: str = "procedural") -> Reference:
     """Generate the reference of ``object_short`` with grasp ``p`` (runs the physics once).
@@ -164,56 +226,24 @@ def demonstrate(object_short: str, p: GraspParams, physical_only: bool = False,
     meaningful, though ``replay`` no longer reproduces it. ``physical_only`` keeps the recorded
     motion (the grasp search scores that). ``mesh``: the object mesh kind (see `load_object`).
     """
-    from dexbench.assets.hands import get_hand
-    from dexbench.assets.objects import load_object
-    from dexbench.assets.scene import build_scene
-    from dexbench.tasks.env import DexEnv, Task
-    from dexbench.tasks.relocate import RELOCATE
-
-    hand = get_hand("adroit")
-    asset = load_object(object_short, mesh=mesh)
-    model, index = build_scene(hand, [asset])
+    model, index, hand, asset = _scene(object_short, mesh)
     start = np.array([START_XY[0], START_XY[1], asset.rest_height + 1e-4])
     quat = yaw_quat(p.yaw)
     top = np.array([START_XY[0], START_XY[1], _top_height(asset)])
     qpos, pregrasp = scripted_qpos(model, hand, index.keypoint_site[0], top, p)
     keypoints = _keypoints(model, index.robot_qpos, index.keypoint_site, qpos)
-    T = len(qpos)
-    draft = Reference(
-        object_ids=(asset.id,), object_pos=np.repeat(start[None, None], T, 0),
-        object_quat=np.repeat(quat[None, None], T, 0), fps=FPS,
-        robot_qpos={"adroit": qpos}, robot_keypoints={"adroit": keypoints},
-        pregrasp_step=pregrasp,
-    )
-    env = DexEnv(Task(f"synthetic-{object_short}", RELOCATE, draft, hand, (asset,)), start="nominal")
-    env.failure_distance = math.inf
-    env.reset(seed=0)
-    pos, rot = [start], [quat]
-    for k in range(1, T):
-        _, _, term, _, info = env.step(env.reference_actions[k])
-        if term:
-            raise RuntimeError(f"synthetic {object_short}: {info.get('physics_error')}")
-        a = index.object_qpos[0]
-        pos.append(env.data.qpos[a : a + 3].copy())
-        rot.append(env.data.qpos[a + 3 : a + 7].copy())
-    env.close()
-    pos, rot = np.array(pos), np.array(rot)
-    intended = goal_offset(p.goal_angle)
+    pos, rot = played_motion(model, index, qpos, start, quat, f"synthetic {object_short}")
     physical = physical_only or float(np.linalg.norm(pos[-1] - pos[0])) >= MIN_CARRY * float(
-        np.linalg.norm(intended))
+        np.linalg.norm(goal_offset(p.goal_angle)))
     notes = "scripted top-down grasp played in DexBench physics; object motion recorded"
     if not physical:
-        palm = keypoints[:, 0]
-        grasped = APPROACH + CLOSE - 1
-        pos = np.repeat(start[None], T, 0)
-        pos[grasped:] += palm[grasped:] - palm[grasped]
-        rot = np.repeat(quat[None], T, 0)
+        pos, rot = _rigid_with_palm(start, keypoints[:, 0]), np.repeat(quat[None], len(qpos), 0)
         notes = ("scripted top-down grasp; the played grasp slipped on this mesh, so the object "
                  "follows the palm rigidly from the end of the closing phase (kinematic)")
-    return replace(
-        draft,
-        object_pos=pos[:, None],
-        object_quat=rot[:, None],
+    return Reference(
+        object_ids=(asset.id,), object_pos=pos[:, None], object_quat=rot[:, None], fps=FPS,
+        robot_qpos={"adroit": qpos}, robot_keypoints={"adroit": keypoints},
+        pregrasp_step=pregrasp,
         meta={
             "source": "builtin", "generator_version": GENERATOR_VERSION, "object": object_short,
             "grasp": asdict(p), "license": "MIT (DexBench)", "original_fps": FPS,
@@ -241,10 +271,9 @@ def reference_key(object_short: str, params: GraspParams, asset) -> dict:
     object asset and the grasp (no library versions: the shipped data is keyed by this)."""
     from dexbench.assets.hands import get_hand
     from dexbench.assets.scene import SCENE_VERSION
-    from dexbench.tasks.env import ENV_VERSION
 
     return {"kind": "builtin_reference", "version": GENERATOR_VERSION, "object": object_short,
-            "hand": get_hand("adroit").version, "env": ENV_VERSION, "scene": SCENE_VERSION,
+            "hand": get_hand("adroit").version, "env": play.PLAY_VERSION, "scene": SCENE_VERSION,
             "asset": asset.cache_key, "grasp": asdict(params)}
 
 

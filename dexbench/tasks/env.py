@@ -19,7 +19,6 @@ the next frame + ``RESIDUAL_SCALE`` × action × half the control range (ManipTr
 
 from __future__ import annotations
 
-import logging
 import math
 from dataclasses import dataclass, fields
 
@@ -30,6 +29,7 @@ import numpy as np
 from dexbench.assets.actuation import ActuatorMap
 from dexbench.assets.hands import LINK_GROUPS, HandSpec
 from dexbench.assets.physics_profiles import DEFAULT_PROFILE, physics_profile
+from dexbench.assets.play import BAD_STATE, clip_to_ranges, route_mujoco_warnings, settle, unstable
 from dexbench.assets.scene import scene_index, scene_spec
 from dexbench.contacts import Contacts, hand_object_contacts, hand_object_penetration
 from dexbench.errors import ActionError, ReferenceFormatError
@@ -47,26 +47,10 @@ from dexbench.tasks.family import (  # noqa: F401 (FAILURE_DISTANCE: re-exported
 from dexbench.timing import N_SUBSTEPS
 
 RESIDUAL_SCALE = 0.1  # *choice*: residual actions span ±10 % of each control range
-SETTLE_STEPS = 40  # physics steps (0.1 s) that let the object settle at reset, hand held
-ENV_VERSION = 2
 _N_GROUPS = len(LINK_GROUPS)  # palm + five fingers
 _TABLE = _N_GROUPS  # contact code of the table in the per-geom contact lookup
 TABLE_CODE = _TABLE
 _LOOP_CONTACTS = 24  # below this many contacts, the contact pass is a plain loop
-_BAD = sorted(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
-                                mujoco.mjtWarning.mjWARN_BADQACC))
-assert _BAD == list(range(_BAD[0], _BAD[0] + 3)), "MuJoCo's bad-state warnings are contiguous"
-_BAD_STATE = slice(_BAD[0], _BAD[0] + 3)
-
-
-_physics_log = logging.getLogger("dexbench.physics")
-
-
-def _route_mujoco_warnings() -> None:
-    """Send MuJoCo's warnings to the ``dexbench.physics`` logger instead of stdout and a
-    ``MUJOCO_LOG.TXT`` file in the working directory (only if no handler is installed)."""
-    if mujoco.get_mju_user_warning() is None:
-        mujoco.set_mju_user_warning(lambda msg: _physics_log.warning("MuJoCo: %s", msg))
 
 
 @dataclass(frozen=True)
@@ -199,7 +183,7 @@ class DexEnv(gym.Env):
     def _build_scene(self, task: Task) -> None:
         """Compile the task's scene (``model``, ``data``, ``index``); a family's passive drives
         (a conveyor belt) are left out of the policy's actuators."""
-        _route_mujoco_warnings()
+        route_mujoco_warnings()
         self._spec = scene_spec(task.hand, task.objects, task.family.scene, self.physics)
         self.model = self._spec.compile()
         self.index = scene_index(self.model, task.hand, len(task.objects))
@@ -343,13 +327,11 @@ class DexEnv(gym.Env):
         amap = ActuatorMap(m, idx.robot_qpos, idx.robot_dof, idx.actuators)
         lo, hi = amap.lo, amap.hi
         self._ctrl_lo, self._ctrl_hi = lo, hi
-        self._ctrl_mid, self._ctrl_half = (hi + lo) / 2.0, (hi - lo) / 2.0
+        self._ctrl_mid, self._ctrl_half = amap.mid, amap.half
         # Reference actuator targets for each frame, with velocity feed-forward through the joint
         # damping: u = q_ref + damping / kp · q̇_ref for joint servos (shared/README, measured).
         q = qref[frames]
-        qdot = np.gradient(q, axis=0) / self.control_dt if len(q) > 1 else np.zeros_like(q)
-        qdot[frames == frames[-1]] = 0.0
-        self.ref_targets = amap.targets(q, qdot)  # (N, nu)
+        self.ref_targets = amap.tracking(q, self.control_dt, frames == frames[-1])  # (N, nu)
         ctrl = ref.robot_ctrl.get(self.hand.name)
         if ctrl is not None:  # a certified reference: the exact controls that produced it
             if ctrl.shape[1] != len(lo):
@@ -358,19 +340,13 @@ class DexEnv(gym.Env):
                     f"the model has {len(lo)}: re-certify the reference for this hand model")
             self.ref_targets = ctrl[frames].copy()
         #: Normalised actions that command the reference targets (absolute mode): replay.
-        self.reference_actions = ((self.ref_targets - self._ctrl_mid) / self._ctrl_half).astype(
-            np.float32
-        )
+        self.reference_actions = amap.actions(self.ref_targets)
         # The reference targets are exactly what replay commands: actions are float32, so map
         # those actions back as `step` does (absolute mode). Residual mode's zero action and the
         # oracle's zero plan then command the same controls as replay, bit for bit, not targets
         # 2e-8 apart that contact amplifies (to 3e-3 in 19 steps on the procedural mustard).
-        self.ref_targets = self._ctrl_mid + self.reference_actions.astype(np.float64) * self._ctrl_half
-        jnt = m.dof_jntid[idx.robot_dof]
-        limited = m.jnt_limited[jnt].astype(bool)
-        jlo = np.where(limited, m.jnt_range[jnt, 0], -np.inf)
-        jhi = np.where(limited, m.jnt_range[jnt, 1], np.inf)
-        self._start_qpos = np.clip(q[0], jlo, jhi)
+        self.ref_targets = amap.controls(self.reference_actions)
+        self._start_qpos = clip_to_ranges(m, idx.robot_dof, q[0])
         self._start_ctrl = amap.static(self._start_qpos)
 
     def _prepare_contact_context(self) -> None:
@@ -416,22 +392,6 @@ class DexEnv(gym.Env):
         self.data.qpos[a : a + 3] = pos
         self.data.qpos[a + 3 : a + 7] = quat
 
-    def _lift_out_of_table(self) -> None:
-        """Raise objects that start sunk into the table (some references do, shared/README)."""
-        m, d = self.model, self.data
-        mujoco.mj_kinematics(m, d)
-        for k, body in enumerate(self.index.object_body):
-            lowest = np.inf
-            for g in range(m.body_geomadr[body], m.body_geomadr[body] + m.body_geomnum[body]):
-                if m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0:
-                    continue
-                mesh = m.geom_dataid[g]
-                verts = m.mesh_vert[m.mesh_vertadr[mesh] : m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]]
-                z = d.geom_xpos[g, 2] + verts @ d.geom_xmat[g].reshape(3, 3)[2]
-                lowest = min(lowest, float(z.min()))
-            if lowest < 0.0:
-                self.data.qpos[self.index.object_qpos[k] + 2] -= lowest
-
     def _initial_state(self, rng: np.random.Generator | None, mode: str | None = None) -> np.ndarray:
         """Draw this episode's start (`dexbench.tasks.starts`): the episode reference (moved by a
         rigid motion of the whole task in the ``task`` modes), the objects' start poses
@@ -455,12 +415,7 @@ class DexEnv(gym.Env):
         # Where the objects were placed, before settling (a certified reference starts there).
         self.start_draw = {**draw, "object_pos": d.qpos[self._opos_idx].copy(),
                            "object_quat": d.qpos[self._oquat_idx].copy()}
-        self._lift_out_of_table()
-        mujoco.mj_step(m, d, nstep=SETTLE_STEPS)
-        # Only the object settles: the robot starts exactly at the reference start pose.
-        d.qpos[idx.robot_qpos] = self._start_qpos
-        d.qvel[idx.robot_dof] = 0.0
-        d.time = 0.0
+        settle(m, d, idx, self._start_qpos)
         starts.set_episode_reference(self, self.hooks.episode_reference(starts.current_reference(self)))
         state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
         mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
@@ -617,7 +572,7 @@ class DexEnv(gym.Env):
         if self._done:
             raise RuntimeError(f"{self.task_id}: step() after the episode ended; call reset()")
         self.data.ctrl[self.index.actuators] = self._control(self._checked_action(action), self._k)
-        self._warnings_before = self.data.warning.number[_BAD_STATE].tolist()
+        self._warnings_before = self.data.warning.number[BAD_STATE].tolist()
 
     def end_step(self):
         """Finish a step after ``n_substeps`` of `mujoco.mj_step`: the Gymnasium step tuple."""
@@ -679,11 +634,8 @@ class DexEnv(gym.Env):
         d = self.data
         self._k = k = self._k + 1
         physics_error = None
-        if d.warning.number[_BAD_STATE].tolist() != self._warnings_before:
-            physics_error = (
-                f"physics became unstable at step {k} (non-finite or bad accelerations); the "
-                "episode ended — check the action magnitudes or the model"
-            )
+        if d.warning.number[BAD_STATE].tolist() != self._warnings_before:
+            physics_error = unstable(k)
             mujoco.mj_setState(self.model, d, self._state0, mujoco.mjtState.mjSTATE_INTEGRATION)
             mujoco.mj_forward(self.model, d)
         if self.teleport_object:  # the oracle's privileged mode: objects follow the reference

@@ -306,7 +306,7 @@ def settle_check(env: Any) -> dict[str, Any]:
     object's displacement ``drift_cm`` and turn ``turn_deg`` from the reference start, and
     ``rests``: both within ``SETTLE_DRIFT`` / ``SETTLE_TURN``. Leaves the env mid-reset: call
     ``reset`` before using it again."""
-    from dexbench.tasks.env import SETTLE_STEPS
+    from dexbench.assets.play import SETTLE_STEPS
 
     env.reset(seed=None, options={"start": "nominal"})
     m, d = env.model, env.data
@@ -372,6 +372,7 @@ def moved_reference(env: Any, nominal: EpisodeReference, g: Rigid,
     `DexEnv._prepare_reference` does (velocity feed-forward, float32 replay actions; a certified
     reference's recorded controls are not kept: they belong to the unmoved motion)."""
     from dexbench.assets.actuation import ActuatorMap
+    from dexbench.assets.play import clip_to_ranges
 
     m, idx = env.model, env.index
     amap = getattr(env, "_start_amap", None)
@@ -379,14 +380,9 @@ def moved_reference(env: Any, nominal: EpisodeReference, g: Rigid,
         amap = env._start_amap = ActuatorMap(m, idx.robot_qpos, idx.robot_dof, idx.actuators)
     q = transform_joints(nominal.qpos, mounts, g)
     frames = env._frames
-    qdot = np.gradient(q, axis=0) / env.control_dt if len(q) > 1 else np.zeros_like(q)
-    qdot[frames == frames[-1]] = 0.0
-    actions = ((amap.targets(q, qdot) - env._ctrl_mid) / env._ctrl_half).astype(np.float32)
-    targets = env._ctrl_mid + actions.astype(np.float64) * env._ctrl_half
-    jnt = m.dof_jntid[idx.robot_dof]
-    limited = m.jnt_limited[jnt].astype(bool)
-    start = np.clip(q[0], np.where(limited, m.jnt_range[jnt, 0], -np.inf),
-                    np.where(limited, m.jnt_range[jnt, 1], np.inf))
+    actions = amap.actions(amap.tracking(q, env.control_dt, frames == frames[-1]))
+    targets = amap.controls(actions)
+    start = clip_to_ranges(m, idx.robot_dof, q[0])
     return EpisodeReference(g.points(nominal.object_pos), g.quats(nominal.object_quat),
                             g.points(nominal.keypoints), g.points(nominal.goal), q, targets,
                             actions, start, amap.static(start))
