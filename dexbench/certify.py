@@ -189,7 +189,7 @@ def save_certified(env: Any, trajectory: dict[str, Any], meta: dict[str, Any]) -
 
 def index_certified() -> Path:
     """Rewrite the certified folder's ``index.json`` from the references in it."""
-    from dexbench.references.catalogue import write_index
+    from dexbench.references.library import write_index
 
     folder = certified_dir()
     folder.mkdir(parents=True, exist_ok=True)

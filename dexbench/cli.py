@@ -41,7 +41,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _add_list(sub: Any) -> None:
     """``dexbench list``: task ids, filtered."""
-    from dexbench.references.catalogue import SOURCE_MESH  # the reference sources
+    from dexbench.references.library import SOURCE_MESH  # the reference sources
 
     ls = sub.add_parser("list", help="print task ids, one per line")
     ls.add_argument("--family", help="e.g. Relocate")

@@ -83,7 +83,7 @@ class TaskEntry:
 
 def iter_tasks() -> Iterator[TaskEntry]:
     """Every task id DexBench registers on this machine (built-in + data-root references)."""
-    from dexbench.references.catalogue import discover, hands_for
+    from dexbench.references.library import discover, hands_for
 
     refs = discover()
     for family, rule in RULES.items():

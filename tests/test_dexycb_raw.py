@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 
 from dexbench.assets.objects.catalogue import by_dexycb_index
 from dexbench.errors import AssetError, ReferenceFormatError
-from dexbench.references.dexycb import (
+from dexbench.references.dexycb_raw import (
     CONTACT_MARGIN_M,
     discover_dexycb,
     import_dexycb,
@@ -96,7 +96,7 @@ def test_exact_at_source_rate(tree, which):
 
 
 def test_quaternion_sign_continuity():
-    from dexbench.references.dexycb import _continuous
+    from dexbench.references.dexycb_raw import _continuous
 
     q = Rotation.from_euler("z", np.linspace(150, 210, 7)[:, None], degrees=True).as_quat(scalar_first=True)
     q[[2, 5]] *= -1  # the same rotations, hemisphere flipped

@@ -15,9 +15,9 @@ def test_forward_kinematics_matches_recorded_keypoints(data_root):
     from dexbench.assets.hands import get_hand
     from dexbench.assets.objects import load_object
     from dexbench.assets.scene import build_scene
-    from dexbench.references.vividex import discover, load_vividex_cached
+    from dexbench.references.dexycb import discover_vividex, load_vividex_cached
 
-    entries = discover(data_root)
+    entries = discover_vividex(data_root)
     assert len(entries) == 310
     model, index = build_scene(get_hand("adroit"), [load_object("mustard")])
     data = mujoco.MjData(model)

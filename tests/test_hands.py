@@ -199,10 +199,10 @@ def test_adroit_left_actuators_move_its_joints_as_adroit_s():
 
 
 def test_adroit_left_reproduces_a_mirrored_adroit_reference_exactly():
-    from dexbench.references import catalogue
+    from dexbench.references import library
     from dexbench.references.retarget import Retargeter, for_hand
 
-    ref = catalogue.load(catalogue.find("mustard", "builtin"))
+    ref = library.load(library.find("mustard", "builtin"))
     assert "adroit" in ref.robot_qpos and not ref.H
     left = for_hand(ref, get_hand("adroit_left"))
     assert left.hand_sides == ("left",) and list(left.robot_qpos) == ["adroit_left"]

@@ -8,7 +8,7 @@ import pytest
 
 from dexbench.assets.hands import get_hand
 from dexbench.errors import ReferenceFormatError
-from dexbench.references import catalogue
+from dexbench.references import library
 from dexbench.references.reference import Reference
 from dexbench.references.retarget import (
     ADROIT_DATA_MANO,
@@ -50,7 +50,7 @@ def test_reachable_keypoints_are_recovered(hand):
 
 def test_joint_limits_and_coupling_hold():
     rt = Retargeter(get_hand("robotiq"))
-    ref = catalogue.load(catalogue.find("mustard", "builtin"))
+    ref = library.load(library.find("mustard", "builtin"))
     src, _ = source_keypoints(ref)
     res = rt.solve(src[:20])
     m, joints = rt.model, rt.hand.joints
@@ -92,7 +92,7 @@ def test_all_nan_keypoints_is_a_one_line_error():
 
 def test_frames_without_targets_hold_the_previous_pose():
     rt = Retargeter(get_hand("shadow"))
-    ref = catalogue.load(catalogue.find("mustard", "builtin"))
+    ref = library.load(library.find("mustard", "builtin"))
     src, _ = source_keypoints(ref)
     src = src[:12].copy()
     src[5:8] = np.nan
@@ -126,7 +126,7 @@ def test_mirror_reflects_rotations_and_is_an_involution():
 
 
 def test_left_hand_gets_the_mirrored_demonstration():
-    ref = catalogue.load(catalogue.find("mustard", "builtin"))
+    ref = library.load(library.find("mustard", "builtin"))
     left = for_hand(ref, get_hand("allegro_left"))
     np.testing.assert_allclose(left.object_pos[:, :, 0], -ref.object_pos[:, :, 0])
     assert "allegro_left" in left.robot_qpos and left.meta.get("mirrored")
@@ -135,7 +135,7 @@ def test_left_hand_gets_the_mirrored_demonstration():
 
 
 def test_second_retarget_is_read_from_the_cache(monkeypatch):
-    ref = catalogue.load(catalogue.find("banana", "builtin"))
+    ref = library.load(library.find("banana", "builtin"))
     hand = get_hand("leap")
     first = retarget_reference(ref, hand)
 

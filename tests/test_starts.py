@@ -250,11 +250,11 @@ def test_suites_run_ten_seeded_object_start_episodes():
 # ---------------------------------------------------------------------------- settled starts
 def test_dexycb_references_start_on_the_table(data_root):
     """The floating references are lowered onto the table with their whole demonstration."""
-    from dexbench.references import catalogue
+    from dexbench.references import library
 
     floating = "DexBench/Relocate-banana-s06_20200918_115025-v1"  # captured 6 cm up
     env = make_env(floating, start="nominal")
-    raw = catalogue.load(catalogue.find("banana", "s06_20200918_115025"), mesh="ycb")
+    raw = library.load(library.find("banana", "s06_20200918_115025"), mesh="ycb")
     dz = env.reference.meta["anchor_dz"]
     assert dz < -0.05
     c = env.reference.meta["relocate_cut"]["frame"] + 1

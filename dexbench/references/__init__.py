@@ -1,5 +1,13 @@
 """References: demonstrations in the DexBench format (SPEC §3) and their importers."""
 
+from dexbench.references.dexycb import (
+    VividexEntry,
+    discover_vividex,
+    load_vividex,
+    load_vividex_cached,
+    parse_name,
+    reference_name,
+)
 from dexbench.references.reference import (
     DEFAULT_FPS,
     FORMAT_VERSION,
@@ -9,14 +17,6 @@ from dexbench.references.reference import (
     read_npz,
     resample,
 )
-from dexbench.references.vividex import (
-    VividexEntry,
-    discover,
-    load_vividex,
-    load_vividex_cached,
-    parse_name,
-    reference_name,
-)
 
 __all__ = [
     "DEFAULT_FPS",
@@ -25,7 +25,7 @@ __all__ = [
     "QUAT_NORM_TOL",
     "Reference",
     "VividexEntry",
-    "discover",
+    "discover_vividex",
     "load_vividex",
     "load_vividex_cached",
     "parse_name",

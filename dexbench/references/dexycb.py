@@ -1,441 +1,233 @@
-"""Importer for raw DexYCB sequences (SPEC §3, "DexYCB raw layout") into :class:`Reference`.
+"""Importer for the DexYCB-derived Adroit references of ViViDex / object_sim (``dexycb_vividex``).
 
-Reads ``<root>/<subject>/<sequence>/meta.yml``, the per-frame ``<serial>/labels_<frame:06d>.npz``
-(``pose_y`` (n_obj, 3, 4) object [R | t] and ``joint_3d`` (H, 21, 3) hand joints, metres, in that
-camera's frame) and ``<root>/calibration/extrinsics_<id>/extrinsics.yml``. MANO model files and
-``pose.npz`` are not needed.
+Files: ``<data_root>/dexycb_vividex/trajectories/ycb-<object>-<date>-subject-<NN>-<sequence>.npz``
+with ``<sequence>`` the DexYCB sequence folder ``<date>_<time>`` (e.g. ``20200709_141754``).
+Each frame is one control step of ``SIM_SUBSTEPS`` × 0.0025 s / ``DATA_SUBSTEPS`` (10 × 0.0025 s =
+40 Hz); positions are metres in DexBench's world frame (the Adroit relocate frame, table top z = 0),
+``object_orientation`` is wxyz.
 
-Frames. ``extrinsics[serial]`` and ``extrinsics["apriltag"]`` are row-major 3 × 4 [R | t] mapping
-that frame into the master-camera frame, so a camera point goes to the world (AprilTag) frame as
-``p_world = T_tag⁻¹ · T_serial · p_cam``; the table top is z = 0 there. Labels come from the master
-camera (``extrinsics.yml`` ``master``); an entry (object or hand) that the master does not annotate
-in a frame, or a frame whose master labels file is missing, is taken from the other serials in
-``meta.yml`` order. An entry is "not annotated" when it is all zeros (SPEC) or all −1 (the sentinel
-the released ``joint_3d`` uses).
-
-Output. Objects: the grasped one (``ycb_ids[ycb_grasp_ind]``) first, then the others in ``meta.yml``
-order (``meta["object_order"]`` gives the original indices); ids ``ycb/<name>`` from the catalogue.
-Object frames not annotated by any camera are filled by linear (position) / slerp (rotation)
-interpolation between annotated frames, held at the ends; ``object_quat`` is wxyz with a continuous
-sign (first frame w ≥ 0). Hand keypoints that no camera annotates are NaN (MANO order = DexYCB's
-``joint_3d`` order). With ``recenter`` the x, y of everything are shifted so that the grasped
-object's first annotated position is at (0, 0) (z untouched); the shift is ``meta["world_offset_m"]``.
-The 30 fps source is resampled to ``fps`` with :meth:`Reference.resample` (linear / slerp; an output
-frame interpolated from a NaN keypoint sample is NaN, one that hits a sample exactly keeps it).
-
-Pre-grasp rule (*choice*, no meshes needed), evaluated at the output rate: the onset is the first
-frame where either (a) some hand keypoint lies inside the grasped object's catalogue bounding box
-(object frame, ``bounds_m``) grown by ``CONTACT_MARGIN_M`` on every side, or (b) the grasped object
-is more than ``MOTION_ONSET_M`` from its first-frame position; ``pregrasp_step = max(onset − 1, 0)``.
-The box (not the circumscribed sphere) keeps (a) from firing several cm early on long objects; the
-margin covers the ~1 cm between a joint centre and the skin. With no onset at all, ``pregrasp_step``
-is the last frame and ``meta["pregrasp_rule"]`` says "none".
-
-Every problem with the files raises :class:`ReferenceFormatError` with one line naming the file,
-what is wrong and the fix.
+Reference names (the ``<reference>`` part of a task id) are ``s<NN>_<date>_<time>``, e.g.
+``s01_20200709_141754``: subject plus the full DexYCB sequence name. Only ``[a-z0-9_]`` is used so a
+name never contains the ``-`` that separates task-id parts. The full sequence name is unique by
+construction in DexYCB (the time alone, ``s01_141754``, happens to be unique over the 310 files too,
+but would not be guaranteed for other subsets), and it lets one find the raw DexYCB sequence.
 """
 
 from __future__ import annotations
 
-import logging
-import math
-import zipfile
-import zlib
-from collections.abc import Sequence
+import functools
+import os
+import re
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import NoReturn
 
 import numpy as np
 
-from dexbench.errors import AssetError, ReferenceFormatError
-from dexbench.references.reference import N_HUMAN_KEYPOINTS, Reference
-from dexbench.timing import FPS
+from dexbench import paths
+from dexbench.errors import ReferenceFormatError
+from dexbench.references.reference import Reference, read_npz
 
-log = logging.getLogger(__name__)
+SOURCE = "dexycb_vividex"
+SUBDIR = ("dexycb_vividex", "trajectories")
+LICENSE = "MIT (object_sim); DexYCB CC BY-NC 4.0"
+HAND = "adroit"
+SIM_TIMESTEP = 0.0025  # s, the source project's physics timestep
+ADROIT_NQ = 30
+ADROIT_KEYPOINTS = ("palm", "thumb", "index", "middle", "ring", "little")
 
-SOURCE = "dexycb"
-LICENSE = "CC BY-NC 4.0 (DexYCB)"
-ORIGINAL_FPS = 30.0  # Hz, DexYCB capture rate
-DEFAULT_FPS = FPS  # Hz, DexBench control rate
-CONTACT_MARGIN_M = 0.01  # *choice*: keypoint within 1 cm of the grasped object's bounding box
-MOTION_ONSET_M = 0.005  # *choice*: grasped object moved more than 5 mm from its start
-ROTATION_TOL = 1e-2  # max |RᵀR − I| entry accepted for a rotation block
-NOT_ANNOTATED = (0.0, -1.0)  # an entry filled with one of these values is "not annotated"
-META_FILE = "meta.yml"
-LABELS_FILE = "labels_{frame:06d}.npz"
-_META_KEYS = ("serials", "num_frames", "ycb_ids", "ycb_grasp_ind", "mano_sides", "extrinsics")
-_NPZ_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, KeyError,
-               NotImplementedError, RuntimeError)
-
-
-def _fail(path: Path | str, problem: str, fix: str) -> NoReturn:
-    problem = " ".join(str(problem).split())  # one line
-    raise ReferenceFormatError(f"{path}: {problem}; {fix}")
+_NAME_RE = re.compile(
+    r"^ycb-(?P<object>\d{3}_[a-z0-9_]+)-(?P<date>\d{8})-subject-(?P<subject>\d{2})-"
+    r"(?P<sequence>\d{8}_\d{6})\.npz$"
+)
+_REQUIRED = ("object_name", "robot_qpos", "robot_jpos", "object_translation",
+             "object_orientation", "pregrasp_step", "SIM_SUBSTEPS", "DATA_SUBSTEPS")
 
 
-class ImportedPaths(list):
-    """The paths written by :func:`import_dexycb` (a ``list[Path]``).
+@dataclass(frozen=True)
+class VividexEntry:
+    """One ``dexycb_vividex`` file, as described by its name (nothing read from it)."""
 
-    ``failures``: ``[(sequence_dir, error message)]`` for the sequences that did not import.
+    path: Path
+    object_name: str  # e.g. "006_mustard_bottle"
+    date: str  # DexYCB subject capture date, "YYYYMMDD"
+    subject: int  # DexYCB subject number, 1..10
+    sequence: str  # DexYCB sequence folder, "YYYYMMDD_HHMMSS"
+
+    @property
+    def object_id(self) -> str:
+        """Canonical object id, ``ycb/<object_name>``."""
+        return f"ycb/{self.object_name}"
+
+    @property
+    def name(self) -> str:
+        """The reference name (see :func:`reference_name`)."""
+        return reference_name(self)
+
+
+def parse_name(filename: str | os.PathLike[str]) -> VividexEntry:
+    """Parse ``ycb-<object>-<date>-subject-<NN>-<date>_<time>.npz``; ReferenceFormatError if not."""
+    path = Path(filename)
+    m = _NAME_RE.match(path.name)
+    if m is None:
+        raise ReferenceFormatError(
+            f"{path}: file name does not match ycb-<object>-<date>-subject-<NN>-<date>_<time>.npz; "
+            "keep the dexycb_vividex file names as distributed"
+        )
+    return VividexEntry(
+        path=path,
+        object_name=m["object"],
+        date=m["date"],
+        subject=int(m["subject"]),
+        sequence=m["sequence"],
+    )
+
+
+def reference_name(entry: VividexEntry) -> str:
+    """Short id-safe reference name ``s<NN>_<date>_<time>``, e.g. ``s01_20200709_141754``."""
+    return f"s{entry.subject:02d}_{entry.sequence}"
+
+
+def trajectories_dir(data_root: Path | None = None) -> Path | None:
+    """``<data_root>/dexycb_vividex/trajectories``; None when there is no data root."""
+    root = paths.data_root() if data_root is None else Path(data_root)
+    return None if root is None else root.joinpath(*SUBDIR)
+
+
+def discover_vividex(data_root: Path | None = None) -> list[VividexEntry]:
+    """All ``dexycb_vividex`` files under ``data_root`` (default: ``paths.data_root()``), sorted.
+
+    Reads file names only (fast enough for registration); returns [] when the root or folder is
+    absent. Names that do not parse are skipped.
     """
-
-    def __init__(self, paths: Sequence[Path] = (), failures: Sequence[tuple[Path, str]] = ()) -> None:
-        super().__init__(paths)
-        self.failures: list[tuple[Path, str]] = list(failures)
-
-
-# ---------------------------------------------------------------------- discovery
-def discover_dexycb(root: Path) -> list[Path]:
-    """Sequence folders ``<root>/<subject>/<sequence>`` that hold a ``meta.yml``, sorted ([] if none)."""
-    root = Path(root)
-    if not root.is_dir():
+    folder = trajectories_dir(data_root)
+    if folder is None:
         return []
-    return sorted(p.parent for p in root.glob(f"*/*/{META_FILE}") if p.is_file())
-
-
-# ---------------------------------------------------------------------- yaml / npz readers
-def _read_yaml(path: Path, what: str) -> dict[str, Any]:
-    import yaml
-
-    if not path.is_file():
-        _fail(path, f"is missing ({what})", "check the DexYCB root / calibration folder or "
-              "re-extract the dataset archive")
     try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        _fail(path, f"is not readable YAML ({type(exc).__name__}: {str(exc).splitlines()[0]})",
-              "re-extract the file from the DexYCB archive")
-    if not isinstance(data, dict):
-        _fail(path, f"holds a {type(data).__name__}, not a mapping ({what})",
-              "re-extract the file from the DexYCB archive")
-    return data
-
-
-def _rigid(path: Path, name: str, value: Any) -> np.ndarray:
-    """A 4 × 4 homogeneous transform from 12 row-major [R | t] numbers."""
-    try:
-        a = np.asarray(value, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        a = np.zeros(0)
-    if a.shape != (12,) or not np.isfinite(a).all():
-        _fail(path, f"extrinsics[{name!r}] is not 12 finite numbers (row-major 3x4 [R|t])",
-              "re-extract extrinsics.yml from the DexYCB calibration archive")
-    m = np.eye(4)
-    m[:3] = a.reshape(3, 4)
-    if np.abs(m[:3, :3].T @ m[:3, :3] - np.eye(3)).max() > ROTATION_TOL or np.linalg.det(m[:3, :3]) < 0:
-        _fail(path, f"extrinsics[{name!r}] rotation is not orthonormal",
-              "re-extract extrinsics.yml from the DexYCB calibration archive")
-    return m
-
-
-class _Labels:
-    """``pose_y`` and ``joint_3d`` of one labels file (read lazily, only those two keys)."""
-
-    def __init__(self, path: Path, n_obj: int, n_hands: int) -> None:
-        self.path = path
-        try:
-            with open(path, "rb") as f:
-                magic = f.read(4)
-            if magic[:2] != b"PK":
-                raise ValueError("not a zip archive" if magic else "empty file")
-            with np.load(path, allow_pickle=False) as data:
-                missing = [k for k in ("pose_y", "joint_3d") if k not in data.files]
-                if missing:
-                    _fail(path, f"has no {missing[0]!r} array", "re-extract the labels file")
-                pose_y = np.asarray(data["pose_y"])
-                joint = np.asarray(data["joint_3d"])
-        except _NPZ_ERRORS as exc:
-            _fail(path, f"is not a readable labels .npz ({type(exc).__name__}: "
-                  f"{str(exc).splitlines()[0] if str(exc) else ''})",
-                  "re-extract the labels file from the DexYCB archive")
-        for key, arr, shape in (("pose_y", pose_y, (n_obj, 3, 4)),
-                                ("joint_3d", joint, (n_hands, N_HUMAN_KEYPOINTS, 3))):
-            if arr.dtype.kind not in "fiu" or arr.shape != shape:
-                _fail(path, f"{key} has shape {arr.shape} dtype {arr.dtype}, expected {shape} numbers "
-                      f"(from meta.yml: {n_obj} ycb_ids, {n_hands} mano_sides)",
-                      "check meta.yml against the labels or re-extract the sequence")
-            if not np.isfinite(arr).all():
-                _fail(path, f"{key} has NaN/inf", "re-extract the labels file")
-        self.pose_y = pose_y.astype(np.float64)
-        self.joint = joint.astype(np.float64)
-        self.obj_ok = ~_unannotated(self.pose_y)
-        self.hand_ok = ~_unannotated(self.joint)
-        for o in np.flatnonzero(self.obj_ok):
-            r = self.pose_y[o, :, :3]
-            if np.abs(r.T @ r - np.eye(3)).max() > ROTATION_TOL or np.linalg.det(r) < 0:
-                _fail(path, f"pose_y[{o}] rotation is not orthonormal",
-                      "re-extract the labels file from the DexYCB archive")
-
-
-def _unannotated(arr: np.ndarray) -> np.ndarray:
-    """Per leading index: True where the entry is all 0 or all -1."""
-    flat = arr.reshape(arr.shape[0], -1)
-    return np.any([np.all(flat == v, axis=1) for v in NOT_ANNOTATED], axis=0)
-
-
-# ---------------------------------------------------------------------- meta
-def _read_meta(seq_dir: Path) -> dict[str, Any]:
-    path = seq_dir / META_FILE
-    meta = _read_yaml(path, "DexYCB sequence meta")
-    for key in _META_KEYS:
-        if key not in meta:
-            _fail(path, f"has no {key!r} entry", "re-extract meta.yml from the DexYCB archive")
-    fix = "re-extract meta.yml from the DexYCB archive"
-    serials = meta["serials"]
-    if not isinstance(serials, list) or not serials:
-        _fail(path, f"serials is {serials!r}, expected a non-empty list of camera serials", fix)
-    nf = meta["num_frames"]
-    if isinstance(nf, bool) or not isinstance(nf, int) or nf < 1:
-        _fail(path, f"num_frames is {nf!r}, expected an integer >= 1", fix)
-    ids = meta["ycb_ids"]
-    if (not isinstance(ids, list) or not ids
-            or any(isinstance(i, bool) or not isinstance(i, int) for i in ids)):
-        _fail(path, f"ycb_ids is {ids!r}, expected a non-empty list of DexYCB object indices", fix)
-    g = meta["ycb_grasp_ind"]
-    if isinstance(g, bool) or not isinstance(g, int) or not 0 <= g < len(ids):
-        _fail(path, f"ycb_grasp_ind is {g!r}, expected an index into ycb_ids (0..{len(ids) - 1})", fix)
-    sides = meta["mano_sides"]
-    sides = [sides] if isinstance(sides, str) else sides
-    if (not isinstance(sides, list) or any(s not in ("right", "left") for s in sides)
-            or len(set(sides)) != len(sides)):
-        _fail(path, f"mano_sides is {meta['mano_sides']!r}, expected a list of distinct "
-              "'right'/'left'", fix)
-    if meta["extrinsics"] is None or isinstance(meta["extrinsics"], (list, dict)):
-        _fail(path, f"extrinsics is {meta['extrinsics']!r}, expected a calibration id", fix)
-    return {**meta, "serials": [str(s) for s in serials], "mano_sides": list(sides),
-            "extrinsics": str(meta["extrinsics"])}
-
-
-def _object_infos(path: Path, ycb_ids: list[int]) -> list[Any]:
-    from dexbench.assets.objects.catalogue import by_dexycb_index
-
+        names = sorted(e.name for e in os.scandir(folder) if e.name.endswith(".npz"))
+    except (FileNotFoundError, NotADirectoryError):
+        return []
     out = []
-    for i in ycb_ids:
-        try:
-            out.append(by_dexycb_index(i))
-        except AssetError as exc:
-            _fail(path, f"ycb_ids has {i}, not a DexYCB object index ({exc})",
-                  "use indices 1..21 as in the DexYCB release")
+    for name in names:
+        m = _NAME_RE.match(name)
+        if m is not None:
+            out.append(VividexEntry(folder / name, m["object"], m["date"], int(m["subject"]),
+                                    m["sequence"]))
     return out
 
 
-# ---------------------------------------------------------------------- main loader
-def load_dexycb_sequence(
-    seq_dir: Path,
-    calibration_root: Path | None = None,
-    fps: float = DEFAULT_FPS,
-    recenter: bool = True,
-) -> Reference:
-    """One DexYCB sequence folder → a validated :class:`Reference` at ``fps`` Hz (see module doc).
+def read_int(data: dict[str, np.ndarray], key: str, fail) -> int:
+    """The integer scalar ``data[key]``; ``fail(field, problem)`` reports anything else."""
+    a = data[key]
+    if a.shape != () or a.dtype.kind not in "iu":
+        fail(key, f"is {a!r}, expected an integer scalar")
+    return int(a)
 
-    ``calibration_root`` defaults to ``<seq_dir>/../../calibration``. Positions in metres in the
-    AprilTag world frame (table top z = 0), x, y shifted by ``meta["world_offset_m"]`` when
-    ``recenter``; quaternions wxyz; ``human_keypoints`` (T, H, 21, 3), NaN where not annotated.
+
+def read_substeps(data: dict[str, np.ndarray], fail) -> tuple[int, int]:
+    """``SIM_SUBSTEPS`` and ``DATA_SUBSTEPS`` (positive) of a DexYCB-derived or TCDM file."""
+    out = []
+    for key in ("SIM_SUBSTEPS", "DATA_SUBSTEPS"):
+        value = read_int(data, key, fail)
+        if value <= 0:
+            fail(key, f"is {value}, must be > 0")
+        out.append(value)
+    return out[0], out[1]
+
+
+def load_vividex(path: str | os.PathLike[str]) -> Reference:
+    """Convert one ``dexycb_vividex`` file to a validated :class:`Reference` (K = 1, H = 0).
+
+    ``robot_qpos["adroit"]`` (T, 30) in the joint order of gymnasium-robotics' Adroit;
+    ``robot_keypoints["adroit"]`` (T, 6, 3) world positions of palm, thumb, index, middle, ring,
+    little fingertips; quaternions normalised.
     """
-    from scipy.spatial.transform import Rotation, Slerp
+    path = Path(path)
+    src = str(path)
 
-    seq_dir = Path(seq_dir)
-    meta_path = seq_dir / META_FILE
-    meta = _read_meta(seq_dir)
-    if calibration_root is None:
-        calibration_root = seq_dir.resolve().parent.parent / "calibration"
-    ext_path = Path(calibration_root) / f"extrinsics_{meta['extrinsics']}" / "extrinsics.yml"
-    ext = _read_yaml(ext_path, f"camera extrinsics {meta['extrinsics']!r} named by {meta_path}")
-    fix_ext = "re-extract extrinsics.yml from the DexYCB calibration archive"
-    if "master" not in ext or not isinstance(ext.get("extrinsics"), dict):
-        _fail(ext_path, "needs 'master' and an 'extrinsics' mapping", fix_ext)
-    transforms = {str(k): v for k, v in ext["extrinsics"].items()}
-    master = str(ext["master"])
-    serials = meta["serials"]
-    order = [master] + [s for s in serials if s != master]
-    for name in ("apriltag", *order):
-        if name not in transforms:
-            _fail(ext_path, f"extrinsics has no entry for {name!r}", fix_ext)
-    tag_inv = np.linalg.inv(_rigid(ext_path, "apriltag", transforms["apriltag"]))
-    to_world = {s: tag_inv @ _rigid(ext_path, s, transforms[s]) for s in order}
+    def fail(fld: str, problem: str, fix: str = "re-download the dexycb_vividex file") -> NoReturn:
+        raise ReferenceFormatError(f"{src}: {fld} {problem}; {fix}")
 
-    F = meta["num_frames"]
-    ycb_ids = list(meta["ycb_ids"])
-    n_obj, sides = len(ycb_ids), meta["mano_sides"]
-    H = len(sides)
-    infos = _object_infos(meta_path, ycb_ids)
+    data = read_npz(path)
+    for key in _REQUIRED:
+        if key not in data:
+            fail(key, "is missing (required dexycb_vividex key)")
+    try:
+        entry: VividexEntry | None = parse_name(path)
+    except ReferenceFormatError:
+        entry = None
 
-    obj_ok = np.zeros((F, n_obj), dtype=bool)
-    obj_R = np.tile(np.eye(3), (F, n_obj, 1, 1))
-    obj_t = np.zeros((F, n_obj, 3))
-    kp = np.full((F, H, N_HUMAN_KEYPOINTS, 3), np.nan)
-    fallback: dict[str, int] = {}
-    for f in range(F):
-        need_obj = np.ones(n_obj, dtype=bool)
-        need_hand = np.ones(H, dtype=bool)
-        found_file = False
-        for s in order:
-            if not (need_obj.any() or need_hand.any()):
-                break
-            path = seq_dir / s / LABELS_FILE.format(frame=f)
-            if not path.is_file():
-                continue
-            found_file = True
-            lab = _Labels(path, n_obj, H)
-            m = to_world[s]
-            take_o = need_obj & lab.obj_ok
-            take_h = need_hand & lab.hand_ok
-            if take_o.any():
-                p = lab.pose_y[take_o]
-                obj_R[f, take_o] = m[:3, :3] @ p[:, :, :3]
-                obj_t[f, take_o] = p[:, :, 3] @ m[:3, :3].T + m[:3, 3]
-                obj_ok[f, take_o] = True
-            if take_h.any():
-                kp[f, take_h] = lab.joint[take_h] @ m[:3, :3].T + m[:3, 3]
-            if s != order[0] and (take_o.any() or take_h.any()):
-                fallback[s] = fallback.get(s, 0) + 1
-            need_obj &= ~take_o
-            need_hand &= ~take_h
-        if not found_file:
-            _fail(seq_dir / order[0] / LABELS_FILE.format(frame=f),
-                  f"is missing and no other serial ({', '.join(order[1:]) or 'none'}) has labels for "
-                  f"frame {f} of num_frames={F}", "re-extract the sequence or fix num_frames in meta.yml")
+    obj = data["object_name"]
+    if obj.shape != () or obj.dtype.kind != "U" or not obj.item():
+        fail("object_name", f"is {obj!r}, expected a non-empty string scalar")
+    object_name = str(obj.item())
+    if entry is not None and entry.object_name != object_name:
+        fail("object_name", f"is {object_name!r} but the file name says {entry.object_name!r}",
+             "restore the distributed file name")
 
-    # fill unannotated object frames: linear positions, slerp rotations, held at the ends
-    frames = np.arange(F, dtype=np.float64)
-    pos = np.empty((F, n_obj, 3))
-    quat = np.empty((F, n_obj, 4))
-    interpolated: dict[str, int] = {}
-    for o in range(n_obj):
-        idx = np.flatnonzero(obj_ok[:, o])
-        if idx.size == 0:
-            _fail(seq_dir / order[0] / "labels_*.npz", f"object {o} of ycb_ids (DexYCB index "
-                  f"{ycb_ids[o]}, {infos[o].id}) is never annotated in any camera",
-                  "drop this sequence or re-extract its labels")
-        interpolated[infos[o].id] = int(F - idx.size)
-        for c in range(3):
-            pos[:, o, c] = np.interp(frames, idx, obj_t[idx, o, c])
-        rots = Rotation.from_matrix(obj_R[idx, o])
-        if idx.size == 1:
-            q = np.repeat(rots.as_quat(scalar_first=True), F, axis=0)
-        else:
-            q = Slerp(idx.astype(np.float64), rots)(np.clip(frames, idx[0], idx[-1])).as_quat(
-                scalar_first=True)
-        quat[:, o] = _continuous(q)
+    sim_substeps, data_substeps = read_substeps(data, fail)
+    fps = data_substeps / (sim_substeps * SIM_TIMESTEP)
 
-    g = int(meta["ycb_grasp_ind"])
-    first = int(np.flatnonzero(obj_ok[:, g])[0])
-    offset = np.zeros(3)
-    if recenter:
-        offset[:2] = -obj_t[first, g, :2]
-    pos += offset
-    kp += offset
+    qpos = data["robot_qpos"]
+    if qpos.ndim != 2 or qpos.shape[1] != ADROIT_NQ or qpos.shape[0] < 1:
+        fail("robot_qpos", f"has shape {qpos.shape}, expected (T, {ADROIT_NQ})")
+    T = qpos.shape[0]
+    for key, shape in (("robot_jpos", (T, len(ADROIT_KEYPOINTS), 3)),
+                       ("object_translation", (T, 3)), ("object_orientation", (T, 4))):
+        a = data[key]
+        if a.shape != shape:
+            fail(key, f"has shape {a.shape}, expected {shape} (T={T} from robot_qpos)")
+        if a.dtype.kind not in "fiu":
+            fail(key, f"has dtype {a.dtype}, expected numbers")
+        if not np.isfinite(a).all():
+            fail(key, f"has NaN/inf (first at frame {int(np.argwhere(~np.isfinite(a))[0][0])})")
+    norms = np.linalg.norm(np.asarray(data["object_orientation"], dtype=np.float64), axis=-1)
+    if (norms < 1e-6).any():
+        fail("object_orientation", f"has a zero quaternion at frame {int(np.argmax(norms < 1e-6))}")
+    if "length" in data:
+        length = read_int(data, "length", fail)
+        if length != T:
+            fail("length", f"is {length} but the arrays have T={T} frames")
+    pregrasp = read_int(data, "pregrasp_step", fail)
 
-    out_order = [g] + [o for o in range(n_obj) if o != g]
-    note = ("DexYCB raw labels (master camera, others as fallback) in the AprilTag frame; objects "
-            "interpolated where unannotated, hand keypoints NaN there")
-    ref_meta = {
+    meta = {
         "source": SOURCE,
-        "subject": seq_dir.resolve().parent.name,
-        "sequence": seq_dir.resolve().name,
+        "subject": entry.subject if entry else None,
+        "sequence": entry.sequence if entry else None,
+        "date": entry.date if entry else None,
         "license": LICENSE,
-        "original_fps": ORIGINAL_FPS,
-        "num_frames": F,
-        "serial": master,
-        "fallback_serials": dict(sorted(fallback.items())),
-        "extrinsics": meta["extrinsics"],
-        "ycb_ids": ycb_ids,
-        "ycb_grasp_ind": g,
-        "object_order": out_order,
-        "mano_sides": list(sides),
-        "world_offset_m": [float(x) for x in offset],
-        "interpolated_object_frames": interpolated,
-        "notes": note,
+        "original_fps": fps,
+        "file": path.name,
+        "notes": "Adroit retargeting of DexYCB (ViViDex/object_sim); kinematic, not physical",
     }
+    quat = np.asarray(data["object_orientation"], dtype=np.float64)
     ref = Reference(
-        object_ids=tuple(infos[o].id for o in out_order),
-        object_pos=pos[:, out_order],
-        object_quat=quat[:, out_order],
-        fps=ORIGINAL_FPS,
-        hand_sides=tuple(sides),
-        human_keypoints=kp,
-        meta=ref_meta,
-    ).normalize_quats(source=str(seq_dir))
-    fps = float(fps)
-    if not (math.isfinite(fps) and fps > 0):
-        _fail(seq_dir, f"fps={fps!r} was asked for", "give an output rate > 0 in Hz (default 40)")
-    if fps != ORIGINAL_FPS:
-        ref = ref.resample(fps)
-    ref.pregrasp_step, rule = _pregrasp(ref, infos[g].bounds_m)
-    ref.meta["pregrasp_rule"] = rule
-    return ref.validate(source=str(seq_dir))
+        object_ids=(f"ycb/{object_name}",),
+        object_pos=np.asarray(data["object_translation"], dtype=np.float64)[:, None, :],
+        object_quat=quat[:, None, :],
+        fps=fps,
+        hand_sides=(),
+        robot_qpos={HAND: np.asarray(qpos, dtype=np.float64)},
+        robot_keypoints={HAND: np.asarray(data["robot_jpos"], dtype=np.float64)},
+        pregrasp_step=pregrasp,
+        meta=meta,
+    )
+    return ref.normalize_quats(source=src).validate(source=src)
 
 
-def _continuous(q: np.ndarray) -> np.ndarray:
-    """(T, 4) quaternions with the sign flipped so that consecutive ones have q·q' ≥ 0, q[0].w ≥ 0."""
-    q = q.copy()
-    if q[0, 0] < 0:
-        q[0] = -q[0]
-    if len(q) > 1:
-        dots = np.sum(q[1:] * q[:-1], axis=-1)
-        q[1:] *= np.cumprod(np.where(dots < 0, -1.0, 1.0))[:, None]
-    return q
+@functools.lru_cache(maxsize=1024)
+def _load_cached(path: str, mtime_ns: int, size: int) -> Reference:
+    return load_vividex(path)
 
 
-def _pregrasp(ref: Reference, bounds: Any) -> tuple[int, str]:
-    """Pre-grasp step and which rule fired ("contact", "motion" or "none"); see the module doc."""
-    from scipy.spatial.transform import Rotation
+def load_vividex_cached(path: str | os.PathLike[str]) -> Reference:
+    """:func:`load_vividex`, converted once per (path, mtime, size) in this process.
 
-    T = ref.T
-    pos, quat = ref.object_pos[:, 0], ref.object_quat[:, 0]
-    moved = np.linalg.norm(pos - pos[0], axis=-1) > MOTION_ONSET_M
-    touch = np.zeros(T, dtype=bool)
-    if ref.H:
-        rot = Rotation.from_quat(quat, scalar_first=True).as_matrix()  # (T, 3, 3) object → world
-        pts = ref.human_keypoints.reshape(T, -1, 3) - pos[:, None, :]
-        local = np.einsum("tji,tnj->tni", rot, pts)  # Rᵀ (p − t)
-        lo = np.asarray(bounds[0]) - CONTACT_MARGIN_M
-        hi = np.asarray(bounds[1]) + CONTACT_MARGIN_M
-        with np.errstate(invalid="ignore"):
-            inside = np.all((local >= lo) & (local <= hi), axis=-1)  # NaN → False
-        touch = inside.any(axis=-1)
-    onset = touch | moved
-    if not onset.any():
-        return T - 1, "none"
-    t0 = int(np.argmax(onset))
-    return max(t0 - 1, 0), "contact" if touch[t0] else "motion"
-
-
-# ---------------------------------------------------------------------- batch import
-def import_dexycb_report(
-    root: Path, out_dir: Path, **kwargs: Any
-) -> tuple[list[Path], list[tuple[Path, str]]]:
-    """Import every sequence under ``root``; never raises for a failing sequence.
-
-    Writes ``<out_dir>/<subject>__<sequence>.npz``; ``kwargs`` go to :func:`load_dexycb_sequence`.
-    Returns (written paths, [(sequence dir, error message)] of the failures), both sorted by sequence.
+    Returns a fresh copy each call, so callers may modify it.
     """
-    out_dir = Path(out_dir)
-    paths: list[Path] = []
-    failures: list[tuple[Path, str]] = []
-    for seq in discover_dexycb(Path(root)):
-        try:
-            ref = load_dexycb_sequence(seq, **kwargs)
-            paths.append(ref.save(out_dir / f"{seq.parent.name}__{seq.name}.npz"))
-        except ReferenceFormatError as exc:
-            log.warning("DexYCB sequence %s not imported: %s", seq, exc)
-            failures.append((seq, str(exc)))
-    return paths, failures
-
-
-def import_dexycb(root: Path, out_dir: Path, **kwargs: Any) -> ImportedPaths:
-    """Import every sequence under ``root`` to ``<out_dir>/<subject>__<sequence>.npz``.
-
-    Returns the written paths as an :class:`ImportedPaths` list whose ``failures`` attribute lists
-    ``(sequence dir, message)`` for the sequences that failed (each also logged as a warning).
-    Raises ReferenceFormatError only when nothing imported (no sequence found, or all failed).
-    """
-    paths, failures = import_dexycb_report(root, out_dir, **kwargs)
-    if not paths:
-        if not failures:
-            _fail(root, f"has no DexYCB sequences (<subject>/<sequence>/{META_FILE})",
-                  "point at the extracted DexYCB root that holds the subject folders")
-        listing = " | ".join(msg for _, msg in failures)
-        _fail(root, f"no DexYCB sequence imported, {len(failures)} failed: {listing}",
-              "fix the files named above")
-    return ImportedPaths(paths, failures)
+    p = Path(path).resolve()
+    try:
+        st = p.stat()
+    except OSError:
+        return load_vividex(p)  # raises the usual "no such reference file" error
+    return _load_cached(str(p), st.st_mtime_ns, st.st_size).copy()

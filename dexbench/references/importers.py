@@ -1,8 +1,8 @@
 """``dexbench data import <format> <path> --out <dir>``: convert a dataset into DexBench references.
 
-Formats: ``dexycb`` (the raw DexYCB layout, `dexbench.references.dexycb`), ``tcdm`` (TCDM/GRAB
+Formats: ``dexycb`` (the raw DexYCB layout, `dexbench.references.dexycb_raw`), ``tcdm`` (TCDM/GRAB
 trajectories, `dexbench.references.tcdm`) and ``vividex`` (the DexYCB-derived Adroit files,
-`dexbench.references.vividex`). Each reference becomes ``<out>/<item>.npz`` and ``<out>/index.json``
+`dexbench.references.dexycb`). Each reference becomes ``<out>/<item>.npz`` and ``<out>/index.json``
 lists them; folders under `dexbench.paths.imported_dirs` (default ``<cache>/imported/<format>``)
 are registered as tasks. A file that fails is reported and the others still import.
 """
@@ -15,7 +15,7 @@ from pathlib import Path
 
 from dexbench import paths
 from dexbench.errors import DexBenchError, ReferenceFormatError
-from dexbench.references.catalogue import write_index
+from dexbench.references.library import write_index
 from dexbench.references.reference import Reference
 
 FORMATS = ("dexycb", "tcdm", "vividex")
@@ -30,7 +30,7 @@ def default_out(fmt: str) -> Path:
 def _sources(fmt: str, path: Path) -> list[tuple[str, str, Callable[[], Reference]]]:
     """(file stem, reference name, loader) for every item of the dataset at ``path``."""
     if fmt == "dexycb":
-        from dexbench.references.dexycb import discover_dexycb, load_dexycb_sequence
+        from dexbench.references.dexycb_raw import discover_dexycb, load_dexycb_sequence
 
         seqs = discover_dexycb(path)
         return [(f"{s.parent.name}_{s.name}",) * 2 + (lambda s=s: load_dexycb_sequence(s),)
@@ -44,7 +44,7 @@ def _sources(fmt: str, path: Path) -> list[tuple[str, str, Callable[[], Referenc
         return [(f.stem, parse_name(f).motion, lambda f=f: load_tcdm(f, data_root=root))
                 for f in files]
     if fmt == "vividex":
-        from dexbench.references.vividex import load_vividex, parse_name, reference_name
+        from dexbench.references.dexycb import load_vividex, parse_name, reference_name
 
         folder = path / "trajectories" if (path / "trajectories").is_dir() else path
         return [(f.stem, reference_name(parse_name(f)), lambda f=f: load_vividex(f))

@@ -457,9 +457,9 @@ def quality_report(hands: list[str], source: str = "dexycb", limit: int | None =
     over every reference of ``source`` (or ``limit`` evenly spread ones); cached, so an
     interrupted report resumes."""
     from dexbench.assets.hands import get_hand
-    from dexbench.references import catalogue
+    from dexbench.references import library
 
-    entries = [e for e in catalogue.discover() if e.source == source]
+    entries = [e for e in library.discover() if e.source == source]
     if limit is not None:  # an evenly spread sample
         entries = entries[:: max(1, len(entries) // limit)][:limit]
     out = {}
@@ -467,7 +467,7 @@ def quality_report(hands: list[str], source: str = "dexycb", limit: int | None =
         hand = get_hand(name)
         errors, seconds, frames, per_ref = [], 0.0, 0, {}
         for entry in entries:
-            ref = catalogue.load(entry)
+            ref = library.load(entry)
             _, side = source_keypoints(ref, hand.side)
             res = retarget_reference(mirrored(ref) if side != hand.side else ref, hand)
             errors.append(res.tip_error)

@@ -66,9 +66,9 @@ from dexbench import paths
 from dexbench.assets.cache import sha256_file
 from dexbench.errors import AssetError, ReferenceFormatError
 from dexbench.geometry import quat_angle, quat_angles
+from dexbench.references.dexycb import read_int, read_substeps
 from dexbench.references.pickle_data import read_npy_array, read_npy_data
 from dexbench.references.reference import DEFAULT_FPS, Reference
-from dexbench.references.vividex import read_int, read_substeps
 
 SOURCE = "tcdm_grab"
 SUBDIR = ("tcdm_grab", "trajectories")

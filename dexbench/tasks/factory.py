@@ -7,7 +7,7 @@ import importlib
 from dexbench.assets.hands import get_hand
 from dexbench.assets.objects import load_object
 from dexbench.errors import UnknownTaskError
-from dexbench.references import catalogue
+from dexbench.references import library
 from dexbench.references.retarget import for_hand
 from dexbench.registry import RULES, TASK_VERSION
 from dexbench.task_id import parse_task_id
@@ -40,11 +40,11 @@ def load_task(task_id: str, object_mesh: str | None = None, reference_cut: bool 
     """Resolve a task id into its family, reference, hand and object assets.
 
     ``object_mesh``: ``procedural`` or ``ycb``; by default the mesh the reference source is defined
-    with (`catalogue.SOURCE_MESH`: built-in → procedural, DexYCB-derived → ycb, a missing scan
-    being an error). The steps: the catalogue reference; DexYCB-derived ones re-anchored on the
-    table (`starts.anchor_on_table`); the family's own reference (``make_reference``); retargeted
-    to the hand (`for_hand`, shipped for built-in tasks); then the family's cut
-    (``cut_reference``, Relocate's 0.1 m rise; ``reference_cut=False`` skips it).
+    with (`library.SOURCE_MESH`: built-in → procedural, DexYCB-derived → ycb, a missing scan
+    being an error). The steps: the library reference (`library.load`); DexYCB-derived ones
+    re-anchored on the table (`starts.anchor_on_table`); the family's own reference
+    (``make_reference``); retargeted to the hand (`for_hand`, shipped for built-in tasks); then
+    the family's cut (``cut_reference``, Relocate's 0.1 m rise; ``reference_cut=False`` skips it).
     """
     tid = parse_task_id(task_id)
     if tid.version != TASK_VERSION:
@@ -54,7 +54,7 @@ def load_task(task_id: str, object_mesh: str | None = None, reference_cut: bool 
     family = get_family(tid.family)
     rule = RULES[family.name]
     synthetic = tid.reference in rule.synthetic
-    entry = catalogue.find(tid.object, "builtin" if synthetic else tid.reference)
+    entry = library.find(tid.object, "builtin" if synthetic else tid.reference)
     hand = get_hand(tid.hand)
     if synthetic and tid.hand not in rule.hands:
         raise UnknownTaskError(f"{task_id!r}: {family.name} supports the hands "
@@ -63,19 +63,19 @@ def load_task(task_id: str, object_mesh: str | None = None, reference_cut: bool 
         from dexbench.assets.hands.bimanual import bimanual
 
         hand = bimanual(tid.hand)
-    elif hand.name not in catalogue.hands_for(entry):
+    elif hand.name not in library.hands_for(entry):
         raise UnknownTaskError(
             f"{task_id!r}: the {entry.source} reference {entry.name!r} has no hand keypoints to "
-            f"retarget, so it exists only for {', '.join(catalogue.hands_for(entry))}"
+            f"retarget, so it exists only for {', '.join(library.hands_for(entry))}"
         )
     if not rule.allows(entry.object, entry.source, tid.hand) or (rule.synthetic and not synthetic):
         raise UnknownTaskError(
             f"{task_id!r}: {family.name} is not defined for this object/source/hand "
             f"(`dexbench list --family {family.name}` shows its tasks)"
         )
-    builtin = entry.source in (catalogue.BUILTIN, catalogue.BUILTIN_CARRY)
-    mesh = object_mesh or catalogue.SOURCE_MESH.get(entry.source, "auto")
-    reference = catalogue.load(entry, mesh=mesh)
+    builtin = entry.source in (library.BUILTIN, library.BUILTIN_CARRY)
+    mesh = object_mesh or library.SOURCE_MESH.get(entry.source, "auto")
+    reference = library.load(entry, mesh=mesh)
     if entry.source == "certified":
         mesh = object_mesh or reference.meta.get("object_mesh", "ycb")
     objects = tuple(load_object(oid, mesh=mesh) for oid in reference.object_ids)

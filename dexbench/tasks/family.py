@@ -186,7 +186,7 @@ class Family:
     episode reference after settling, extra per-step state, the failure rule, ``info`` entries,
     metrics from the live simulation); ``passive_actuators`` names actuators the scene adds that
     are not the policy's (left out of the action space);
-    ``make_reference(base, objects, hand)`` turns the catalogue reference (``base``, with its
+    ``make_reference(base, objects, hand)`` turns the library reference (``base``, with its
     `ObjectAsset`s ``objects``) into the family's own (e.g. append a synthetic tilt segment, or
     build a belt motion) before it is retargeted to ``hand``; it may return new objects too, as
     ``(reference, objects)``; ``tracked_objects``: how many

@@ -8,7 +8,7 @@ import warnings
 
 import pytest
 
-from dexbench.references import catalogue
+from dexbench.references import library
 
 REAL = "ycb-006_mustard_bottle-20200709-subject-01-20200709_143211.npz"
 
@@ -25,16 +25,16 @@ def root(tmp_path, monkeypatch):
     (folder / REAL).write_bytes(b"")
     monkeypatch.setenv("DEXBENCH_DATA", str(tmp_path / "data"))
     monkeypatch.setenv("DEXBENCH_IMPORTED", str(tmp_path / "imported"))
-    monkeypatch.setattr(catalogue, "_SKIPPED", set())
+    monkeypatch.setattr(library, "_SKIPPED", set())
     return tmp_path
 
 
 def _discover():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        refs = catalogue.discover()
+        refs = library.discover()
     return refs, [str(w.message) for w in caught
-                  if issubclass(w.category, catalogue.SkippedReferenceWarning)]
+                  if issubclass(w.category, library.SkippedReferenceWarning)]
 
 
 def test_a_file_for_an_unknown_object_is_skipped_with_one_line(root):
@@ -52,7 +52,7 @@ def test_registration_survives_a_stray_file(root):
 
     (_traj(root) / "ycb-999_rocket-20200709-subject-01-20200709_143211.npz").write_bytes(b"")
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", catalogue.SkippedReferenceWarning)
+        warnings.simplefilter("ignore", library.SkippedReferenceWarning)
         ids = [e.id for e in iter_tasks()]
     assert "DexBench/Relocate-mustard-v1" in ids
     assert "DexBench/Relocate-mustard-s01_20200709_143211-v1" in ids

@@ -14,7 +14,7 @@ from dexbench.paths import data_root
 from dexbench.references import (
     Reference,
     VividexEntry,
-    discover,
+    discover_vividex,
     load_vividex,
     load_vividex_cached,
     parse_name,
@@ -67,10 +67,10 @@ def test_discover_synthetic(tmp_path: Path) -> None:
     write_vividex(folder)
     write_vividex(folder, "ycb-025_mug-20200813-subject-02-20200813_145418.npz")
     (folder / "README.txt").write_text("not a trajectory")
-    entries = discover(tmp_path)
+    entries = discover_vividex(tmp_path)
     assert [e.name for e in entries] == ["s01_20200709_141754", "s02_20200813_145418"]
-    assert discover(tmp_path / "nowhere") == []
-    assert discover(tmp_path / "dexycb_vividex") == []
+    assert discover_vividex(tmp_path / "nowhere") == []
+    assert discover_vividex(tmp_path / "dexycb_vividex") == []
 
 
 def test_load_synthetic(tmp_path: Path) -> None:
@@ -173,7 +173,7 @@ def _shared_folder() -> Path:
 def test_shared_discover() -> None:
     root = _shared_folder()
     t0 = time.perf_counter()
-    entries = discover(root)
+    entries = discover_vividex(root)
     dt = time.perf_counter() - t0
     print(f"discover: {len(entries)} dexycb_vividex entries in {dt * 1e3:.1f} ms")
     assert len(entries) == 310
@@ -185,7 +185,7 @@ def test_shared_discover() -> None:
 
 def test_shared_all_import() -> None:
     root = _shared_folder()
-    entries = discover(root)
+    entries = discover_vividex(root)
     t0 = time.perf_counter()
     refs = [load_vividex(e.path) for e in entries]
     print(f"imported {len(refs)} files in {time.perf_counter() - t0:.2f} s")

@@ -59,19 +59,19 @@ class ReferenceEntry:
 def discover(data_root: Path | None | str = "auto") -> list[ReferenceEntry]:
     """Every reference: built-in ones, then the data root's, then imported ones (unique names)."""
     from dexbench.assets.objects.catalogue import OBJECTS, lookup
-    from dexbench.references import tcdm, vividex
+    from dexbench.references import dexycb, tcdm
 
     root = paths.data_root() if data_root == "auto" else data_root
     out = [ReferenceEntry(info.short, BUILTIN, BUILTIN) for info in OBJECTS]
     out += [ReferenceEntry(info.short, name, BUILTIN_CARRY) for name in CARRY_NAMES
             for info in OBJECTS]
-    for entry in vividex.discover(root):
+    for entry in dexycb.discover_vividex(root):
         try:
             short = lookup(entry.object_name).short
         except DexBenchError:
             skip(entry.path, f"unknown object {entry.object_name!r} (remove or rename the file)")
             continue
-        out.append(ReferenceEntry(short, vividex.reference_name(entry), "dexycb", entry.path,
+        out.append(ReferenceEntry(short, dexycb.reference_name(entry), "dexycb", entry.path,
                                   entry.subject))
     if root is not None:
         for entry in tcdm.discover_tcdm(root):
@@ -178,7 +178,7 @@ def load(entry: ReferenceEntry, mesh: str = "procedural") -> Reference:
 
         return builtin_reference(entry.object, entry.name, mesh=mesh)
     if entry.source == "dexycb":
-        from dexbench.references.vividex import load_vividex_cached
+        from dexbench.references.dexycb import load_vividex_cached
 
         return load_vividex_cached(entry.path)
     if entry.source == "tcdm":
