@@ -20,13 +20,22 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NoReturn
 
 import numpy as np
 
-from dexbench import paths
 from dexbench.errors import ReferenceFormatError
-from dexbench.references.reference import Reference, read_npz
+from dexbench.references._io import (
+    Fail,
+    check_numbers,
+    failer,
+    npz_names,
+    quat_norms,
+    read_int,
+    read_npz,
+    read_substeps,
+    source_dir,
+)
+from dexbench.references.reference import Reference
 
 SOURCE = "dexycb_vividex"
 SUBDIR = ("dexycb_vividex", "trajectories")
@@ -90,8 +99,7 @@ def reference_name(entry: VividexEntry) -> str:
 
 def trajectories_dir(data_root: Path | None = None) -> Path | None:
     """``<data_root>/dexycb_vividex/trajectories``; None when there is no data root."""
-    root = paths.data_root() if data_root is None else Path(data_root)
-    return None if root is None else root.joinpath(*SUBDIR)
+    return source_dir(data_root, SUBDIR)
 
 
 def discover_vividex(data_root: Path | None = None) -> list[VividexEntry]:
@@ -101,38 +109,13 @@ def discover_vividex(data_root: Path | None = None) -> list[VividexEntry]:
     absent. Names that do not parse are skipped.
     """
     folder = trajectories_dir(data_root)
-    if folder is None:
-        return []
-    try:
-        names = sorted(e.name for e in os.scandir(folder) if e.name.endswith(".npz"))
-    except (FileNotFoundError, NotADirectoryError):
-        return []
     out = []
-    for name in names:
+    for name in npz_names(folder):
         m = _NAME_RE.match(name)
         if m is not None:
             out.append(VividexEntry(folder / name, m["object"], m["date"], int(m["subject"]),
                                     m["sequence"]))
     return out
-
-
-def read_int(data: dict[str, np.ndarray], key: str, fail) -> int:
-    """The integer scalar ``data[key]``; ``fail(field, problem)`` reports anything else."""
-    a = data[key]
-    if a.shape != () or a.dtype.kind not in "iu":
-        fail(key, f"is {a!r}, expected an integer scalar")
-    return int(a)
-
-
-def read_substeps(data: dict[str, np.ndarray], fail) -> tuple[int, int]:
-    """``SIM_SUBSTEPS`` and ``DATA_SUBSTEPS`` (positive) of a DexYCB-derived or TCDM file."""
-    out = []
-    for key in ("SIM_SUBSTEPS", "DATA_SUBSTEPS"):
-        value = read_int(data, key, fail)
-        if value <= 0:
-            fail(key, f"is {value}, must be > 0")
-        out.append(value)
-    return out[0], out[1]
 
 
 def load_vividex(path: str | os.PathLike[str]) -> Reference:
@@ -143,11 +126,7 @@ def load_vividex(path: str | os.PathLike[str]) -> Reference:
     little fingertips; quaternions normalised.
     """
     path = Path(path)
-    src = str(path)
-
-    def fail(fld: str, problem: str, fix: str = "re-download the dexycb_vividex file") -> NoReturn:
-        raise ReferenceFormatError(f"{src}: {fld} {problem}; {fix}")
-
+    fail = failer(str(path), "re-download the dexycb_vividex file")
     data = read_npz(path)
     for key in _REQUIRED:
         if key not in data:
@@ -156,7 +135,16 @@ def load_vividex(path: str | os.PathLike[str]) -> Reference:
         entry: VividexEntry | None = parse_name(path)
     except ReferenceFormatError:
         entry = None
+    object_name = _object_name(data, entry, fail)
+    sim_substeps, data_substeps = read_substeps(data, fail)
+    fps = data_substeps / (sim_substeps * SIM_TIMESTEP)
+    _check_arrays(data, fail)
+    pregrasp = read_int(data, "pregrasp_step", fail)
+    return _reference(path, data, entry, object_name, fps, pregrasp)
 
+
+def _object_name(data: dict[str, np.ndarray], entry: VividexEntry | None, fail: Fail) -> str:
+    """The file's ``object_name``: a non-empty string, the one its file name says."""
     obj = data["object_name"]
     if obj.shape != () or obj.dtype.kind != "U" or not obj.item():
         fail("object_name", f"is {obj!r}, expected a non-empty string scalar")
@@ -164,10 +152,12 @@ def load_vividex(path: str | os.PathLike[str]) -> Reference:
     if entry is not None and entry.object_name != object_name:
         fail("object_name", f"is {object_name!r} but the file name says {entry.object_name!r}",
              "restore the distributed file name")
+    return object_name
 
-    sim_substeps, data_substeps = read_substeps(data, fail)
-    fps = data_substeps / (sim_substeps * SIM_TIMESTEP)
 
+def _check_arrays(data: dict[str, np.ndarray], fail: Fail) -> None:
+    """The per-frame arrays: T frames of 30 joints, 6 keypoints and an object pose, finite, unit
+    quaternions possible (none zero), ``length`` (if any) = T."""
     qpos = data["robot_qpos"]
     if qpos.ndim != 2 or qpos.shape[1] != ADROIT_NQ or qpos.shape[0] < 1:
         fail("robot_qpos", f"has shape {qpos.shape}, expected (T, {ADROIT_NQ})")
@@ -177,19 +167,17 @@ def load_vividex(path: str | os.PathLike[str]) -> Reference:
         a = data[key]
         if a.shape != shape:
             fail(key, f"has shape {a.shape}, expected {shape} (T={T} from robot_qpos)")
-        if a.dtype.kind not in "fiu":
-            fail(key, f"has dtype {a.dtype}, expected numbers")
-        if not np.isfinite(a).all():
-            fail(key, f"has NaN/inf (first at frame {int(np.argwhere(~np.isfinite(a))[0][0])})")
-    norms = np.linalg.norm(np.asarray(data["object_orientation"], dtype=np.float64), axis=-1)
-    if (norms < 1e-6).any():
-        fail("object_orientation", f"has a zero quaternion at frame {int(np.argmax(norms < 1e-6))}")
+        check_numbers(key, a, fail)
+    quat_norms("object_orientation", np.asarray(data["object_orientation"], dtype=np.float64), fail)
     if "length" in data:
         length = read_int(data, "length", fail)
         if length != T:
             fail("length", f"is {length} but the arrays have T={T} frames")
-    pregrasp = read_int(data, "pregrasp_step", fail)
 
+
+def _reference(path: Path, data: dict[str, np.ndarray], entry: VividexEntry | None,
+               object_name: str, fps: float, pregrasp: int) -> Reference:
+    """The checked arrays as a validated reference (world frame already; quaternions normalised)."""
     meta = {
         "source": SOURCE,
         "subject": entry.subject if entry else None,
@@ -207,11 +195,12 @@ def load_vividex(path: str | os.PathLike[str]) -> Reference:
         object_quat=quat[:, None, :],
         fps=fps,
         hand_sides=(),
-        robot_qpos={HAND: np.asarray(qpos, dtype=np.float64)},
+        robot_qpos={HAND: np.asarray(data["robot_qpos"], dtype=np.float64)},
         robot_keypoints={HAND: np.asarray(data["robot_jpos"], dtype=np.float64)},
         pregrasp_step=pregrasp,
         meta=meta,
     )
+    src = str(path)
     return ref.normalize_quats(source=src).validate(source=src)
 
 

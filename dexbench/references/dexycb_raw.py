@@ -39,15 +39,15 @@ from __future__ import annotations
 
 import logging
 import math
-import zipfile
-import zlib
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import numpy as np
 
 from dexbench.errors import AssetError, ReferenceFormatError
+from dexbench.references._io import NPZ_ERRORS, fail_at, read_yaml
 from dexbench.references.reference import N_HUMAN_KEYPOINTS, Reference
 from dexbench.timing import FPS
 
@@ -64,13 +64,6 @@ NOT_ANNOTATED = (0.0, -1.0)  # an entry filled with one of these values is "not 
 META_FILE = "meta.yml"
 LABELS_FILE = "labels_{frame:06d}.npz"
 _META_KEYS = ("serials", "num_frames", "ycb_ids", "ycb_grasp_ind", "mano_sides", "extrinsics")
-_NPZ_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, KeyError,
-               NotImplementedError, RuntimeError)
-
-
-def _fail(path: Path | str, problem: str, fix: str) -> NoReturn:
-    problem = " ".join(str(problem).split())  # one line
-    raise ReferenceFormatError(f"{path}: {problem}; {fix}")
 
 
 class ImportedPaths(list):
@@ -93,22 +86,10 @@ def discover_dexycb(root: Path) -> list[Path]:
     return sorted(p.parent for p in root.glob(f"*/*/{META_FILE}") if p.is_file())
 
 
-# ---------------------------------------------------------------------- yaml / npz readers
-def _read_yaml(path: Path, what: str) -> dict[str, Any]:
-    import yaml
-
-    if not path.is_file():
-        _fail(path, f"is missing ({what})", "check the DexYCB root / calibration folder or "
-              "re-extract the dataset archive")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        _fail(path, f"is not readable YAML ({type(exc).__name__}: {str(exc).splitlines()[0]})",
-              "re-extract the file from the DexYCB archive")
-    if not isinstance(data, dict):
-        _fail(path, f"holds a {type(data).__name__}, not a mapping ({what})",
-              "re-extract the file from the DexYCB archive")
-    return data
+# ---------------------------------------------------------------------- calibration / labels readers
+def _is_rotation(r: np.ndarray) -> bool:
+    """Whether the 3 × 3 block ``r`` is a proper rotation (within `ROTATION_TOL`)."""
+    return not (np.abs(r.T @ r - np.eye(3)).max() > ROTATION_TOL or np.linalg.det(r) < 0)
 
 
 def _rigid(path: Path, name: str, value: Any) -> np.ndarray:
@@ -118,13 +99,13 @@ def _rigid(path: Path, name: str, value: Any) -> np.ndarray:
     except (TypeError, ValueError):
         a = np.zeros(0)
     if a.shape != (12,) or not np.isfinite(a).all():
-        _fail(path, f"extrinsics[{name!r}] is not 12 finite numbers (row-major 3x4 [R|t])",
-              "re-extract extrinsics.yml from the DexYCB calibration archive")
+        fail_at(path, f"extrinsics[{name!r}] is not 12 finite numbers (row-major 3x4 [R|t])",
+                 "re-extract extrinsics.yml from the DexYCB calibration archive")
     m = np.eye(4)
     m[:3] = a.reshape(3, 4)
-    if np.abs(m[:3, :3].T @ m[:3, :3] - np.eye(3)).max() > ROTATION_TOL or np.linalg.det(m[:3, :3]) < 0:
-        _fail(path, f"extrinsics[{name!r}] rotation is not orthonormal",
-              "re-extract extrinsics.yml from the DexYCB calibration archive")
+    if not _is_rotation(m[:3, :3]):
+        fail_at(path, f"extrinsics[{name!r}] rotation is not orthonormal",
+                 "re-extract extrinsics.yml from the DexYCB calibration archive")
     return m
 
 
@@ -141,30 +122,30 @@ class _Labels:
             with np.load(path, allow_pickle=False) as data:
                 missing = [k for k in ("pose_y", "joint_3d") if k not in data.files]
                 if missing:
-                    _fail(path, f"has no {missing[0]!r} array", "re-extract the labels file")
+                    fail_at(path, f"has no {missing[0]!r} array", "re-extract the labels file")
                 pose_y = np.asarray(data["pose_y"])
                 joint = np.asarray(data["joint_3d"])
-        except _NPZ_ERRORS as exc:
-            _fail(path, f"is not a readable labels .npz ({type(exc).__name__}: "
-                  f"{str(exc).splitlines()[0] if str(exc) else ''})",
-                  "re-extract the labels file from the DexYCB archive")
+        except NPZ_ERRORS as exc:
+            fail_at(path, f"is not a readable labels .npz ({type(exc).__name__}: "
+                     f"{str(exc).splitlines()[0] if str(exc) else ''})",
+                     "re-extract the labels file from the DexYCB archive")
         for key, arr, shape in (("pose_y", pose_y, (n_obj, 3, 4)),
                                 ("joint_3d", joint, (n_hands, N_HUMAN_KEYPOINTS, 3))):
             if arr.dtype.kind not in "fiu" or arr.shape != shape:
-                _fail(path, f"{key} has shape {arr.shape} dtype {arr.dtype}, expected {shape} numbers "
-                      f"(from meta.yml: {n_obj} ycb_ids, {n_hands} mano_sides)",
-                      "check meta.yml against the labels or re-extract the sequence")
+                fail_at(path, f"{key} has shape {arr.shape} dtype {arr.dtype}, expected {shape} numbers "
+                         f"(from meta.yml: {n_obj} ycb_ids, {n_hands} mano_sides)",
+                         "check meta.yml against the labels or re-extract the sequence")
             if not np.isfinite(arr).all():
-                _fail(path, f"{key} has NaN/inf", "re-extract the labels file")
+                fail_at(path, f"{key} has NaN/inf", "re-extract the labels file")
         self.pose_y = pose_y.astype(np.float64)
         self.joint = joint.astype(np.float64)
         self.obj_ok = ~_unannotated(self.pose_y)
         self.hand_ok = ~_unannotated(self.joint)
         for o in np.flatnonzero(self.obj_ok):
             r = self.pose_y[o, :, :3]
-            if np.abs(r.T @ r - np.eye(3)).max() > ROTATION_TOL or np.linalg.det(r) < 0:
-                _fail(path, f"pose_y[{o}] rotation is not orthonormal",
-                      "re-extract the labels file from the DexYCB archive")
+            if not _is_rotation(r):
+                fail_at(path, f"pose_y[{o}] rotation is not orthonormal",
+                         "re-extract the labels file from the DexYCB archive")
 
 
 def _unannotated(arr: np.ndarray) -> np.ndarray:
@@ -176,32 +157,32 @@ def _unannotated(arr: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------- meta
 def _read_meta(seq_dir: Path) -> dict[str, Any]:
     path = seq_dir / META_FILE
-    meta = _read_yaml(path, "DexYCB sequence meta")
+    meta = read_yaml(path, "DexYCB sequence meta")
     for key in _META_KEYS:
         if key not in meta:
-            _fail(path, f"has no {key!r} entry", "re-extract meta.yml from the DexYCB archive")
+            fail_at(path, f"has no {key!r} entry", "re-extract meta.yml from the DexYCB archive")
     fix = "re-extract meta.yml from the DexYCB archive"
     serials = meta["serials"]
     if not isinstance(serials, list) or not serials:
-        _fail(path, f"serials is {serials!r}, expected a non-empty list of camera serials", fix)
+        fail_at(path, f"serials is {serials!r}, expected a non-empty list of camera serials", fix)
     nf = meta["num_frames"]
     if isinstance(nf, bool) or not isinstance(nf, int) or nf < 1:
-        _fail(path, f"num_frames is {nf!r}, expected an integer >= 1", fix)
+        fail_at(path, f"num_frames is {nf!r}, expected an integer >= 1", fix)
     ids = meta["ycb_ids"]
     if (not isinstance(ids, list) or not ids
             or any(isinstance(i, bool) or not isinstance(i, int) for i in ids)):
-        _fail(path, f"ycb_ids is {ids!r}, expected a non-empty list of DexYCB object indices", fix)
+        fail_at(path, f"ycb_ids is {ids!r}, expected a non-empty list of DexYCB object indices", fix)
     g = meta["ycb_grasp_ind"]
     if isinstance(g, bool) or not isinstance(g, int) or not 0 <= g < len(ids):
-        _fail(path, f"ycb_grasp_ind is {g!r}, expected an index into ycb_ids (0..{len(ids) - 1})", fix)
+        fail_at(path, f"ycb_grasp_ind is {g!r}, expected an index into ycb_ids (0..{len(ids) - 1})", fix)
     sides = meta["mano_sides"]
     sides = [sides] if isinstance(sides, str) else sides
     if (not isinstance(sides, list) or any(s not in ("right", "left") for s in sides)
             or len(set(sides)) != len(sides)):
-        _fail(path, f"mano_sides is {meta['mano_sides']!r}, expected a list of distinct "
-              "'right'/'left'", fix)
+        fail_at(path, f"mano_sides is {meta['mano_sides']!r}, expected a list of distinct "
+                 "'right'/'left'", fix)
     if meta["extrinsics"] is None or isinstance(meta["extrinsics"], (list, dict)):
-        _fail(path, f"extrinsics is {meta['extrinsics']!r}, expected a calibration id", fix)
+        fail_at(path, f"extrinsics is {meta['extrinsics']!r}, expected a calibration id", fix)
     return {**meta, "serials": [str(s) for s in serials], "mano_sides": list(sides),
             "extrinsics": str(meta["extrinsics"])}
 
@@ -214,8 +195,8 @@ def _object_infos(path: Path, ycb_ids: list[int]) -> list[Any]:
         try:
             out.append(by_dexycb_index(i))
         except AssetError as exc:
-            _fail(path, f"ycb_ids has {i}, not a DexYCB object index ({exc})",
-                  "use indices 1..21 as in the DexYCB release")
+            fail_at(path, f"ycb_ids has {i}, not a DexYCB object index ({exc})",
+                     "use indices 1..21 as in the DexYCB release")
     return out
 
 
@@ -232,39 +213,71 @@ def load_dexycb_sequence(
     AprilTag world frame (table top z = 0), x, y shifted by ``meta["world_offset_m"]`` when
     ``recenter``; quaternions wxyz; ``human_keypoints`` (T, H, 21, 3), NaN where not annotated.
     """
-    from scipy.spatial.transform import Rotation, Slerp
-
     seq_dir = Path(seq_dir)
-    meta_path = seq_dir / META_FILE
     meta = _read_meta(seq_dir)
+    master, order, to_world = _read_extrinsics(seq_dir, meta, calibration_root)
+    infos = _object_infos(seq_dir / META_FILE, list(meta["ycb_ids"]))
+    tracks = _read_labels(seq_dir, meta, order, to_world)
+    pos, quat, interpolated = _fill_objects(seq_dir / order[0], tracks, meta, infos)
+    g = int(meta["ycb_grasp_ind"])
+    first = int(np.flatnonzero(tracks.obj_ok[:, g])[0])
+    offset = np.zeros(3)
+    if recenter:
+        offset[:2] = -tracks.obj_t[first, g, :2]
+    pos += offset
+    tracks.kp += offset
+    ref = _source_reference(seq_dir, meta, master, infos, tracks, pos, quat, offset, interpolated)
+    fps = float(fps)
+    if not (math.isfinite(fps) and fps > 0):
+        fail_at(seq_dir, f"fps={fps!r} was asked for", "give an output rate > 0 in Hz (default 40)")
+    if fps != ORIGINAL_FPS:
+        ref = ref.resample(fps)
+    ref.pregrasp_step, rule = _pregrasp(ref, infos[g].bounds_m)
+    ref.meta["pregrasp_rule"] = rule
+    return ref.validate(source=str(seq_dir))
+
+
+def _read_extrinsics(seq_dir: Path, meta: dict[str, Any], calibration_root: Path | None
+                     ) -> tuple[str, list[str], dict[str, np.ndarray]]:
+    """The master camera, the cameras in label order (master first, then ``meta.yml``'s) and
+    each camera's camera → world (AprilTag) transform, 4 × 4."""
     if calibration_root is None:
         calibration_root = seq_dir.resolve().parent.parent / "calibration"
     ext_path = Path(calibration_root) / f"extrinsics_{meta['extrinsics']}" / "extrinsics.yml"
-    ext = _read_yaml(ext_path, f"camera extrinsics {meta['extrinsics']!r} named by {meta_path}")
+    ext = read_yaml(ext_path, f"camera extrinsics {meta['extrinsics']!r} named by {seq_dir / META_FILE}")
     fix_ext = "re-extract extrinsics.yml from the DexYCB calibration archive"
     if "master" not in ext or not isinstance(ext.get("extrinsics"), dict):
-        _fail(ext_path, "needs 'master' and an 'extrinsics' mapping", fix_ext)
+        fail_at(ext_path, "needs 'master' and an 'extrinsics' mapping", fix_ext)
     transforms = {str(k): v for k, v in ext["extrinsics"].items()}
     master = str(ext["master"])
-    serials = meta["serials"]
-    order = [master] + [s for s in serials if s != master]
+    order = [master] + [s for s in meta["serials"] if s != master]
     for name in ("apriltag", *order):
         if name not in transforms:
-            _fail(ext_path, f"extrinsics has no entry for {name!r}", fix_ext)
+            fail_at(ext_path, f"extrinsics has no entry for {name!r}", fix_ext)
     tag_inv = np.linalg.inv(_rigid(ext_path, "apriltag", transforms["apriltag"]))
-    to_world = {s: tag_inv @ _rigid(ext_path, s, transforms[s]) for s in order}
+    return master, order, {s: tag_inv @ _rigid(ext_path, s, transforms[s]) for s in order}
 
-    F = meta["num_frames"]
-    ycb_ids = list(meta["ycb_ids"])
-    n_obj, sides = len(ycb_ids), meta["mano_sides"]
-    H = len(sides)
-    infos = _object_infos(meta_path, ycb_ids)
 
-    obj_ok = np.zeros((F, n_obj), dtype=bool)
-    obj_R = np.tile(np.eye(3), (F, n_obj, 1, 1))
-    obj_t = np.zeros((F, n_obj, 3))
-    kp = np.full((F, H, N_HUMAN_KEYPOINTS, 3), np.nan)
-    fallback: dict[str, int] = {}
+@dataclass
+class _Tracks:
+    """Per source frame, in the world frame: which objects are annotated (F, n_obj), their
+    rotations (F, n_obj, 3, 3) and positions (F, n_obj, 3), the hand keypoints (F, H, 21, 3; NaN
+    where no camera annotates them), and how many frames each fallback camera supplied."""
+
+    obj_ok: np.ndarray
+    obj_R: np.ndarray  # noqa: N815 - a rotation
+    obj_t: np.ndarray
+    kp: np.ndarray
+    fallback: dict[str, int]
+
+
+def _read_labels(seq_dir: Path, meta: dict[str, Any], order: list[str],
+                 to_world: dict[str, np.ndarray]) -> _Tracks:
+    """Every frame's labels: the master camera's, an entry it does not annotate (or a missing
+    file) taken from the next camera in ``order``; mapped into the world frame."""
+    F, n_obj, H = meta["num_frames"], len(meta["ycb_ids"]), len(meta["mano_sides"])
+    out = _Tracks(np.zeros((F, n_obj), dtype=bool), np.tile(np.eye(3), (F, n_obj, 1, 1)),
+                  np.zeros((F, n_obj, 3)), np.full((F, H, N_HUMAN_KEYPOINTS, 3), np.nan), {})
     for f in range(F):
         need_obj = np.ones(n_obj, dtype=bool)
         need_hand = np.ones(H, dtype=bool)
@@ -282,51 +295,59 @@ def load_dexycb_sequence(
             take_h = need_hand & lab.hand_ok
             if take_o.any():
                 p = lab.pose_y[take_o]
-                obj_R[f, take_o] = m[:3, :3] @ p[:, :, :3]
-                obj_t[f, take_o] = p[:, :, 3] @ m[:3, :3].T + m[:3, 3]
-                obj_ok[f, take_o] = True
+                out.obj_R[f, take_o] = m[:3, :3] @ p[:, :, :3]
+                out.obj_t[f, take_o] = p[:, :, 3] @ m[:3, :3].T + m[:3, 3]
+                out.obj_ok[f, take_o] = True
             if take_h.any():
-                kp[f, take_h] = lab.joint[take_h] @ m[:3, :3].T + m[:3, 3]
+                out.kp[f, take_h] = lab.joint[take_h] @ m[:3, :3].T + m[:3, 3]
             if s != order[0] and (take_o.any() or take_h.any()):
-                fallback[s] = fallback.get(s, 0) + 1
+                out.fallback[s] = out.fallback.get(s, 0) + 1
             need_obj &= ~take_o
             need_hand &= ~take_h
         if not found_file:
-            _fail(seq_dir / order[0] / LABELS_FILE.format(frame=f),
-                  f"is missing and no other serial ({', '.join(order[1:]) or 'none'}) has labels for "
-                  f"frame {f} of num_frames={F}", "re-extract the sequence or fix num_frames in meta.yml")
+            fail_at(seq_dir / order[0] / LABELS_FILE.format(frame=f),
+                    f"is missing and no other serial ({', '.join(order[1:]) or 'none'}) has labels for "
+                    f"frame {f} of num_frames={F}", "re-extract the sequence or fix num_frames in meta.yml")
+    return out
 
-    # fill unannotated object frames: linear positions, slerp rotations, held at the ends
+
+def _fill_objects(master_dir: Path, tracks: _Tracks, meta: dict[str, Any], infos: list[Any]
+                  ) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
+    """Object positions (F, n_obj, 3) and continuous wxyz quaternions (F, n_obj, 4) at every
+    frame: unannotated frames filled by linear positions and slerp rotations, held at the ends;
+    and how many frames of each object were filled."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    F, ycb_ids = meta["num_frames"], list(meta["ycb_ids"])
     frames = np.arange(F, dtype=np.float64)
-    pos = np.empty((F, n_obj, 3))
-    quat = np.empty((F, n_obj, 4))
+    pos = np.empty((F, len(ycb_ids), 3))
+    quat = np.empty((F, len(ycb_ids), 4))
     interpolated: dict[str, int] = {}
-    for o in range(n_obj):
-        idx = np.flatnonzero(obj_ok[:, o])
+    for o in range(len(ycb_ids)):
+        idx = np.flatnonzero(tracks.obj_ok[:, o])
         if idx.size == 0:
-            _fail(seq_dir / order[0] / "labels_*.npz", f"object {o} of ycb_ids (DexYCB index "
-                  f"{ycb_ids[o]}, {infos[o].id}) is never annotated in any camera",
-                  "drop this sequence or re-extract its labels")
+            fail_at(master_dir / "labels_*.npz", f"object {o} of ycb_ids (DexYCB index "
+                    f"{ycb_ids[o]}, {infos[o].id}) is never annotated in any camera",
+                    "drop this sequence or re-extract its labels")
         interpolated[infos[o].id] = int(F - idx.size)
         for c in range(3):
-            pos[:, o, c] = np.interp(frames, idx, obj_t[idx, o, c])
-        rots = Rotation.from_matrix(obj_R[idx, o])
+            pos[:, o, c] = np.interp(frames, idx, tracks.obj_t[idx, o, c])
+        rots = Rotation.from_matrix(tracks.obj_R[idx, o])
         if idx.size == 1:
             q = np.repeat(rots.as_quat(scalar_first=True), F, axis=0)
         else:
             q = Slerp(idx.astype(np.float64), rots)(np.clip(frames, idx[0], idx[-1])).as_quat(
                 scalar_first=True)
         quat[:, o] = _continuous(q)
+    return pos, quat, interpolated
 
-    g = int(meta["ycb_grasp_ind"])
-    first = int(np.flatnonzero(obj_ok[:, g])[0])
-    offset = np.zeros(3)
-    if recenter:
-        offset[:2] = -obj_t[first, g, :2]
-    pos += offset
-    kp += offset
 
-    out_order = [g] + [o for o in range(n_obj) if o != g]
+def _source_reference(seq_dir: Path, meta: dict[str, Any], master: str, infos: list[Any],
+                      tracks: _Tracks, pos: np.ndarray, quat: np.ndarray, offset: np.ndarray,
+                      interpolated: dict[str, int]) -> Reference:
+    """The sequence at the source rate (grasped object first), quaternions normalised."""
+    ycb_ids, g, sides = list(meta["ycb_ids"]), int(meta["ycb_grasp_ind"]), meta["mano_sides"]
+    out_order = [g] + [o for o in range(len(ycb_ids)) if o != g]
     note = ("DexYCB raw labels (master camera, others as fallback) in the AprilTag frame; objects "
             "interpolated where unannotated, hand keypoints NaN there")
     ref_meta = {
@@ -335,9 +356,9 @@ def load_dexycb_sequence(
         "sequence": seq_dir.resolve().name,
         "license": LICENSE,
         "original_fps": ORIGINAL_FPS,
-        "num_frames": F,
+        "num_frames": meta["num_frames"],
         "serial": master,
-        "fallback_serials": dict(sorted(fallback.items())),
+        "fallback_serials": dict(sorted(tracks.fallback.items())),
         "extrinsics": meta["extrinsics"],
         "ycb_ids": ycb_ids,
         "ycb_grasp_ind": g,
@@ -347,23 +368,15 @@ def load_dexycb_sequence(
         "interpolated_object_frames": interpolated,
         "notes": note,
     }
-    ref = Reference(
+    return Reference(
         object_ids=tuple(infos[o].id for o in out_order),
         object_pos=pos[:, out_order],
         object_quat=quat[:, out_order],
         fps=ORIGINAL_FPS,
         hand_sides=tuple(sides),
-        human_keypoints=kp,
+        human_keypoints=tracks.kp,
         meta=ref_meta,
     ).normalize_quats(source=str(seq_dir))
-    fps = float(fps)
-    if not (math.isfinite(fps) and fps > 0):
-        _fail(seq_dir, f"fps={fps!r} was asked for", "give an output rate > 0 in Hz (default 40)")
-    if fps != ORIGINAL_FPS:
-        ref = ref.resample(fps)
-    ref.pregrasp_step, rule = _pregrasp(ref, infos[g].bounds_m)
-    ref.meta["pregrasp_rule"] = rule
-    return ref.validate(source=str(seq_dir))
 
 
 def _continuous(q: np.ndarray) -> np.ndarray:
@@ -433,9 +446,9 @@ def import_dexycb(root: Path, out_dir: Path, **kwargs: Any) -> ImportedPaths:
     paths, failures = import_dexycb_report(root, out_dir, **kwargs)
     if not paths:
         if not failures:
-            _fail(root, f"has no DexYCB sequences (<subject>/<sequence>/{META_FILE})",
-                  "point at the extracted DexYCB root that holds the subject folders")
+            fail_at(root, f"has no DexYCB sequences (<subject>/<sequence>/{META_FILE})",
+                     "point at the extracted DexYCB root that holds the subject folders")
         listing = " | ".join(msg for _, msg in failures)
-        _fail(root, f"no DexYCB sequence imported, {len(failures)} failed: {listing}",
-              "fix the files named above")
+        fail_at(root, f"no DexYCB sequence imported, {len(failures)} failed: {listing}",
+                 "fix the files named above")
     return ImportedPaths(paths, failures)

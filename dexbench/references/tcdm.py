@@ -58,15 +58,23 @@ import zipfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, NoReturn
+from typing import Any, Literal
 
 import numpy as np
 
-from dexbench import paths
 from dexbench.assets.cache import sha256_file
 from dexbench.errors import AssetError, ReferenceFormatError
 from dexbench.geometry import quat_angle, quat_angles
-from dexbench.references.dexycb import read_int, read_substeps
+from dexbench.references._io import (
+    Fail,
+    check_numbers,
+    failer,
+    npz_names,
+    quat_norms,
+    read_int,
+    read_substeps,
+    source_dir,
+)
 from dexbench.references.pickle_data import read_npy_array, read_npy_data
 from dexbench.references.reference import DEFAULT_FPS, Reference
 
@@ -145,8 +153,7 @@ def parse_name(filename: str | os.PathLike[str]) -> TcdmEntry:
 
 def trajectories_dir(data_root: Path | str | None = None) -> Path | None:
     """``<data_root>/tcdm_grab/trajectories``; None when there is no data root."""
-    root = paths.data_root() if data_root is None else Path(data_root)
-    return None if root is None else root.joinpath(*SUBDIR)
+    return source_dir(data_root, SUBDIR)
 
 
 def discover_tcdm(data_root: Path | str | None = None) -> list[TcdmEntry]:
@@ -155,14 +162,8 @@ def discover_tcdm(data_root: Path | str | None = None) -> list[TcdmEntry]:
     Reads file names only; [] when the root or folder is absent; names that do not parse are skipped.
     """
     folder = trajectories_dir(data_root)
-    if folder is None:
-        return []
-    try:
-        names = sorted(e.name for e in os.scandir(folder) if e.name.endswith(".npz"))
-    except (FileNotFoundError, NotADirectoryError):
-        return []
     out = []
-    for name in names:
+    for name in npz_names(folder):
         try:
             out.append(parse_name(folder / name))
         except ReferenceFormatError:
@@ -310,16 +311,33 @@ def load_tcdm(
     """
     path = Path(path)
     src = str(path)
-
-    def fail(fld: str, problem: str, fix: str = "re-download the TCDM file") -> NoReturn:
-        raise ReferenceFormatError(f"{src}: {fld} {problem}; {fix}")
-
+    fail = failer(src, "re-download the TCDM file")
     entry = parse_name(path)
     data, s0 = _read_file(path)
-
     sim_substeps, data_substeps = read_substeps(data, fail)
     source_fps = data_substeps / (sim_substeps * SOURCE_TIMESTEP)
+    trans, quat, T, length = _object_track(data, fail)
+    articulated = ARTICULATED.get(entry.object)
+    state = _state(s0, pregrasp_key, len(articulated["dofs"]) if articulated else 6, src)
+    meta = _meta(entry, path, s0, pregrasp_key, source_fps, T, length)
+    notes = ["TCDM object trajectory of a GRAB motion; the hand is only the pregrasp pose, held"]
+    if length < T:
+        notes.append(f"cut to TCDM's length={length} of {T} stored frames")
+    if articulated:
+        pos, obj_id, more = _handle_origin(articulated, trans, state)
+        meta.update(more)
+        notes.append(str(articulated["note"]))
+    else:
+        pos, obj_id, more = _body_origin(entry, trans, quat, state, data_root, src)
+        meta.update(more)
+    notes.append("motion_planned velocity in the source repeats its positions; not used")
+    meta["notes"] = "; ".join(notes)
+    return _reference(state[:ADROIT_NQ], pos, quat, obj_id, source_fps, fps, meta, src)
 
+
+def _object_track(data: dict[str, np.ndarray], fail: Fail) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """The object's (T', 3) ``object_translation`` and unit (T', 4) quaternions, cut to TCDM's
+    ``length`` T' (checked: finite numbers, no zero quaternion), the stored T and T'."""
     trans, orient = data["object_translation"], data["object_orientation"]
     if trans.ndim != 2 or trans.shape[1] != 3 or trans.shape[0] < 1:
         fail("object_translation", f"has shape {trans.shape}, expected (T, 3)")
@@ -328,10 +346,7 @@ def load_tcdm(
         fail("object_orientation", f"has shape {orient.shape}, expected {(T, 4)} (T from "
              "object_translation)")
     for key, a in (("object_translation", trans), ("object_orientation", orient)):
-        if a.dtype.kind not in "fiu":
-            fail(key, f"has dtype {a.dtype}, expected numbers")
-        if not np.isfinite(a).all():
-            fail(key, f"has NaN/inf (first at frame {int(np.argwhere(~np.isfinite(a))[0][0])})")
+        check_numbers(key, a, fail)
     length = T
     if "length" in data:
         length = read_int(data, "length", fail)
@@ -339,16 +354,13 @@ def load_tcdm(
             fail("length", f"is {length} but the arrays have T={T} frames")
     trans = np.asarray(trans[:length], dtype=np.float64)
     quat = np.asarray(orient[:length], dtype=np.float64)
-    norms = np.linalg.norm(quat, axis=-1, keepdims=True)
-    if (norms < 1e-6).any():
-        fail("object_orientation", f"has a zero quaternion at frame {int(np.argmax(norms[:, 0] < 1e-6))}")
-    quat = quat / norms
+    return trans, quat / quat_norms("object_orientation", quat, fail), T, length
 
-    articulated = ARTICULATED.get(entry.object)
-    n_dof = len(articulated["dofs"]) if articulated else 6
-    state = _state(s0, pregrasp_key, n_dof, src)
-    qpos = state[:ADROIT_NQ]
-    meta: dict[str, Any] = {
+
+def _meta(entry: TcdmEntry, path: Path, s0: Any, pregrasp_key: str, source_fps: float, T: int,
+          length: int) -> dict[str, Any]:
+    """What the reference records of its source (the object's own entries and notes follow)."""
+    return {
         "source": SOURCE,
         "task": entry.task,
         "object": entry.object,
@@ -365,37 +377,44 @@ def load_tcdm(
         "pregrasp_rule": f"last frame before the object moves > {MOVE_POS_TOL * 1000:g} mm or "
                          f"> {math.degrees(MOVE_ROT_TOL):g} deg from frame 0",
     }
-    notes = ["TCDM object trajectory of a GRAB motion; the hand is only the pregrasp pose, held"]
-    if length < T:
-        notes.append(f"cut to TCDM's length={length} of {T} stored frames")
-    if articulated:
-        pos = trans  # the handle body is massless: TCDM's xipos is its origin
-        obj_id = str(articulated["object_id"])
-        dofs = dict(zip(articulated["dofs"], state[ADROIT_NQ:].tolist(), strict=True))
-        meta.update(articulated=True, object_dofs=dofs, door_frame_pos=list(articulated["frame_pos"]))
-        notes.append(str(articulated["note"]))
-    else:
-        try:
-            com = object_com(entry.object, data_root)
-        except AssetError as exc:
-            raise AssetError(f"{src}: its object {entry.object!r}: {exc}") from exc
-        rot = _quat_mat(quat)
-        pos = trans - rot @ com
-        obj_id = entry.object_id
-        s0_pos, s0_quat = tcdm_object_pose(state[ADROIT_NQ:])
-        s0_origin = s0_pos  # s_0 dofs place the body origin
-        meta.update(
-            articulated=False,
-            com_m=com.tolist(),
-            position_note="object_pos = object_translation (TCDM COM, xipos) - R(q) com",
-            s0_object_pos=s0_origin.tolist(),
-            s0_object_quat=s0_quat.tolist(),
-            s0_object_offset_m=float(np.linalg.norm(s0_origin - pos[0])),
-            s0_object_angle_deg=float(np.degrees(quat_angle(s0_quat, quat[0]))),
-        )
-    notes.append("motion_planned velocity in the source repeats its positions; not used")
-    meta["notes"] = "; ".join(notes)
 
+
+def _handle_origin(articulated: dict[str, Any], trans: np.ndarray, state: np.ndarray
+                   ) -> tuple[np.ndarray, str, dict[str, Any]]:
+    """The door: object positions (the handle's), id and meta entries (the door dofs of ``s_0``)."""
+    dofs = dict(zip(articulated["dofs"], state[ADROIT_NQ:].tolist(), strict=True))
+    # the handle body is massless: TCDM's xipos is its origin
+    return trans, str(articulated["object_id"]), {
+        "articulated": True, "object_dofs": dofs, "door_frame_pos": list(articulated["frame_pos"])}
+
+
+def _body_origin(entry: TcdmEntry, trans: np.ndarray, quat: np.ndarray, state: np.ndarray,
+                 data_root: Path | str | None | Literal["auto"], src: str
+                 ) -> tuple[np.ndarray, str, dict[str, Any]]:
+    """A rigid GRAB object: its body origins (TCDM's centre of mass moved by R(q)·com), id and
+    meta entries (the centre of mass, and where ``s_0`` puts the object)."""
+    try:
+        com = object_com(entry.object, data_root)
+    except AssetError as exc:
+        raise AssetError(f"{src}: its object {entry.object!r}: {exc}") from exc
+    pos = trans - _quat_mat(quat) @ com
+    s0_pos, s0_quat = tcdm_object_pose(state[ADROIT_NQ:])
+    s0_origin = s0_pos  # s_0 dofs place the body origin
+    return pos, entry.object_id, {
+        "articulated": False,
+        "com_m": com.tolist(),
+        "position_note": "object_pos = object_translation (TCDM COM, xipos) - R(q) com",
+        "s0_object_pos": s0_origin.tolist(),
+        "s0_object_quat": s0_quat.tolist(),
+        "s0_object_offset_m": float(np.linalg.norm(s0_origin - pos[0])),
+        "s0_object_angle_deg": float(np.degrees(quat_angle(s0_quat, quat[0]))),
+    }
+
+
+def _reference(qpos: np.ndarray, pos: np.ndarray, quat: np.ndarray, obj_id: str, source_fps: float,
+               fps: float | None, meta: dict[str, Any], src: str) -> Reference:
+    """The reference at the source rate, resampled to ``fps`` with the pregrasp pose ``qpos`` held
+    (and its keypoints), its pre-grasp step found; validated."""
     kp = adroit_keypoints(qpos)
     n = len(pos)
     ref = Reference(
