@@ -1,4 +1,6 @@
-"""Importer for the DexYCB-derived Adroit references of ViViDex / object_sim (``dexycb_vividex``).
+"""Importer for the DexYCB-derived Adroit references of ViViDex / object_sim (``dexycb_vividex``):
+the reference library's ``dexycb`` source (`dexbench.references.library`; ``meta["source"]`` is
+``"dexycb_vividex"``). The raw DexYCB layout is `dexbench.references.dexycb_raw`.
 
 Files: ``<data_root>/dexycb_vividex/trajectories/ycb-<object>-<date>-subject-<NN>-<sequence>.npz``
 with ``<sequence>`` the DexYCB sequence folder ``<date>_<time>`` (e.g. ``20200709_141754``).

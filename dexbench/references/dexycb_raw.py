@@ -1,4 +1,6 @@
-"""Importer for raw DexYCB sequences (SPEC §3, "DexYCB raw layout") into :class:`Reference`.
+"""Importer for raw DexYCB sequences (SPEC §3, "DexYCB raw layout") into :class:`Reference`: the
+reference library's ``dexycb_raw`` source once imported (``dexbench data import dexycb``;
+``meta["source"]`` is ``"dexycb"``). The DexYCB-derived ViViDex files are `dexbench.references.dexycb`.
 
 Reads ``<root>/<subject>/<sequence>/meta.yml``, the per-frame ``<serial>/labels_<frame:06d>.npz``
 (``pose_y`` (n_obj, 3, 4) object [R | t] and ``joint_3d`` (H, 21, 3) hand joints, metres, in that
