@@ -200,8 +200,8 @@ def test_registration_is_import_light():
 
 def test_no_module_outside_the_env_core_reads_a_private_env_attribute():
     """The env's public views (`state`, `episode_reference`, `state_layout`, `step_count`,
-    `pregrasp_mask`, `start_object_pos`, `hooks`) are the seam: a change inside `DexEnv` cannot
-    silently break a family, the oracle, the evaluation or a test. Only the env core
+    `pregrasp_mask`, `start_object_pos`, `episode_goal`, `hooks`) are the seam: a change inside
+    `DexEnv` cannot silently break a family, the oracle, the evaluation or a test. Only the env core
     (`tasks/env.py` and the start draws in `tasks/starts.py`) reads its private state."""
     import re
     from pathlib import Path

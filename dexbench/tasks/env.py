@@ -247,6 +247,12 @@ class DexEnv(gym.Env):
         return _frozen(self._start_opos)
 
     @property
+    def episode_goal(self) -> np.ndarray:
+        """(K, 3) the current episode's goal positions (world frame, m, read-only): the task's
+        goal, moved with the task by a ``"task"`` start."""
+        return _frozen(self._ep_goal)
+
+    @property
     def state_layout(self) -> StateLayout:
         """Addresses and codes into MuJoCo's vectors (see `StateLayout`)."""
         return StateLayout(

@@ -163,7 +163,7 @@ class RelocateHooks(FamilyHooks):
     (the same rule as `relocate_step_success` on the record so far, without building it)."""
 
     def success(self, state) -> bool:
-        return relocate_success_now(state.object_pos, self.env._ep_goal[0], state.finger_contact)
+        return relocate_success_now(state.object_pos, self.env.episode_goal[0], state.finger_contact)
 
 
 RELOCATE = Family(
