@@ -475,6 +475,7 @@ def _chromium(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           cwd=cwd)
 
 
+@pytest.mark.slow  # a browser start (8 s): CI's slow step
 @pytest.mark.skipif(shutil.which("chromium") is None,
                     reason="chromium is not installed (apt-get install chromium; .ci/run does)")
 def test_page_in_headless_chromium(tmp_path):

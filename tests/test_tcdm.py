@@ -427,6 +427,7 @@ def test_shared_one_compiles_and_steps(data_root: Path) -> None:
     _compile_and_step("hammer_use1", _tcdm_root(data_root))
 
 
+@pytest.mark.slow  # every shared file (8 s); one of them compiles in the fast suite
 def test_shared_all_compile_and_step(data_root: Path) -> None:
     root = _tcdm_root(data_root)
     tasks = [e.task for e in discover_tcdm(root) if not e.articulated]
