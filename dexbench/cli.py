@@ -116,6 +116,11 @@ def _add_evaluate(sub: Any) -> None:
     ev.add_argument("--quiet", action="store_true", help="no per-episode progress lines")
     ev.add_argument("--workers", type=_positive_int, default=1, metavar="N",
                     help="run episodes in N processes (same results as 1)")
+    ev.add_argument("--batch", type=_positive_int, default=1, metavar="B",
+                    help="with one worker: B episodes of a task in lockstep, their physics on a "
+                         "thread pool (same results as 1)")
+    ev.add_argument("--physics", default=None, metavar="P",
+                    help="physics profile: shipped (default), fast, fast_elliptic (docs/PHYSICS.md)")
     ev.add_argument("--store", type=Path, default=None, metavar="DB",
                     help="SQLite results file: every episode is committed as it finishes")
     ev.add_argument("--resume", action="store_true",
@@ -443,11 +448,14 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         env_kwargs["reward"] = args.reward
     if args.action_mode:
         env_kwargs["action_mode"] = args.action_mode
+    if args.physics:
+        env_kwargs["physics"] = args.physics
     progress = None if args.quiet else ConsoleProgress(_progress)
     result = evaluate(task_ids, args.policy, episodes, seed, env_kwargs, progress=progress,
                       store=args.store, resume=args.resume, workers=args.workers,
                       step_timeout_s=args.step_timeout, suite=suite, backend=args.backend,
-                      episode_timeout_s=args.episode_timeout, ray_address=args.ray_address)
+                      episode_timeout_s=args.episode_timeout, ray_address=args.ray_address,
+                      batch=args.batch)
     print()
     print(_summary_table(result["summary"]))
     if args.store is not None:

@@ -102,3 +102,55 @@ def test_bad_actions_name_the_fix(vec):
 def test_num_envs_must_be_positive():
     with pytest.raises(ValueError, match="num_envs"):
         DexVectorEnv(TASK, 0)
+
+
+class _RaisesAt:
+    """A policy that replays the reference and raises at step ``k``."""
+
+    def __init__(self, k: int) -> None:
+        self.k, self.t = k, 0
+
+    def reset(self, task_info):
+        self.actions, self.t = task_info["reference_actions"], 0
+
+    def act(self, obs):
+        self.t += 1
+        if self.t == self.k:
+            raise RuntimeError("boom")
+        return self.actions[min(self.t, len(self.actions) - 1)]
+
+
+def test_lockstep_episodes_are_the_single_episodes():
+    """`run_episodes` on a thread pool: each record is `run_episode`'s alone (wall time aside),
+    and a policy that raises in one episode fails that one only."""
+    from dexbench.evaluation.episode import run_episode, run_episodes
+    from dexbench.policies.baselines import RandomPolicy, ReplayPolicy
+    from dexbench.tasks.factory import make_envs
+    from dexbench.tasks.vector import PhysicsPool
+
+    def policies():
+        return [ReplayPolicy(), RandomPolicy(), _RaisesAt(7)]
+
+    seeds = [0, 1, 2]
+    envs = make_envs(TASK, 3)
+    pool = PhysicsPool(2)
+    batch = run_episodes(envs, policies(), seeds, physics=pool)
+    pool.close()
+    alone = [run_episode(env, p, s) for env, p, s in zip(make_envs(TASK, 3), policies(), seeds,
+                                                           strict=True)]
+    strip = [{k: v for k, v in r.items() if k != "wall_time_s"} for r in (*batch, *alone)]
+    assert strip[:3] == strip[3:]
+    assert batch[2]["error"].startswith("policy.act raised RuntimeError at step 6")
+    assert batch[0]["error"] is None and batch[0]["steps"] > batch[2]["steps"]
+
+
+def test_evaluate_in_batches_gives_the_same_records():
+    from dexbench.evaluation import evaluate
+
+    def records(**kw):
+        res = evaluate([TASK, "DexBench/Grasp-mustard-v1"], "random", 3, 0, **kw)
+        return [{k: v for k, v in e.items() if k != "wall_time_s"} for e in res["episodes"]]
+
+    assert records(batch=2) == records()
+    with pytest.raises(ValueError, match="batch=0"):
+        evaluate([TASK], "zero", 1, 0, batch=0)

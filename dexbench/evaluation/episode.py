@@ -68,24 +68,96 @@ class _Outcome:
 def run_episode(env: Any, policy: Any, seed: int,
                 step_timeout_s: float | None = None) -> dict[str, Any]:
     """One episode of ``policy`` on ``env``; failures are returned in the record, not raised."""
+    return run_episodes([env], [policy], [seed], step_timeout_s)[0]
+
+
+def run_episodes(envs: list[Any], policies: list[Any], seeds: list[int],
+                 step_timeout_s: float | None = None, physics: Any = None) -> list[dict[str, Any]]:
+    """Episodes of ``policies[i]`` on ``envs[i]`` from ``seeds[i]``, in lockstep: every running
+    episode acts and sets its controls (`DexEnv.begin_step`), then ``physics.step(envs)`` (a
+    `dexbench.tasks.vector.PhysicsPool`; None: one after the other here) advances them all, then
+    each finishes its step. Each record is `run_episode`'s for that env, policy and seed alone;
+    its ``wall_time_s`` runs from the batch's start to the episode's end."""
+    from dexbench.tasks.vector import PhysicsPool
+
+    pool = physics or PhysicsPool(1)
     t0 = time.perf_counter()
-    obs, _ = env.reset(seed=seed)
-    out = _Outcome()
-    _reset_policy(env, policy, seed, out)
-    _play(env, policy, obs, step_timeout_s, out)
-    metrics = out.metrics if out.metrics is not None else _partial_metrics(env)
-    metrics["success"] = float(metrics.get(env.family.success_key, math.nan))
-    return {
-        "task_id": env.task_id,
-        "seed": int(seed),
-        "steps": out.steps,
-        "return": out.ret,
-        "wall_time_s": time.perf_counter() - t0,
-        "terminated_reason": out.reason,
-        "metrics": metrics,
-        "error": out.error,
-        **env_info(env),
-    }
+    with StepDeadline(step_timeout_s) as deadline:
+        runs = [_Episode(env, policy, seed, deadline, step_timeout_s)
+                for env, policy, seed in zip(envs, policies, seeds, strict=True)]
+        for r in runs:
+            r.wall = time.perf_counter() - t0
+        running = [r for r in runs if r.running]
+        while running:
+            stepping = [r for r in running if r.begin()]
+            pool.step([r.env for r in stepping])
+            for r in stepping:
+                r.end()
+                r.wall = time.perf_counter() - t0
+            running = [r for r in running if r.running]
+    return [r.record() for r in runs]
+
+
+class _Episode:
+    """One episode of a lockstep batch: the policy's action and the env's step in two halves."""
+
+    def __init__(self, env: Any, policy: Any, seed: int, deadline: StepDeadline,
+                 step_timeout_s: float | None) -> None:
+        self.env, self.policy, self.seed = env, policy, seed
+        self.deadline, self.step_timeout_s = deadline, step_timeout_s
+        self.obs, _ = env.reset(seed=seed)
+        self.out = _Outcome()
+        _reset_policy(env, policy, seed, self.out)
+        self.running = self.out.error is None
+        self.wall = 0.0  # set by the batch: from its start to this episode's end
+
+    def begin(self) -> bool:
+        """The policy's action and the env's controls; False when the episode failed here."""
+        action = _act(self.policy, self.obs, self.deadline, self.step_timeout_s, self.out)
+        if self.out.error is None:
+            try:
+                self.env.begin_step(action)
+                return True
+            except ActionError as exc:
+                self.out.fail(f"invalid action at step {self.out.steps}: {exc}", "action_error")
+            except Exception as exc:  # e.g. an action numpy cannot convert
+                self.out.fail(f"env.step raised {type(exc).__name__} at step {self.out.steps}: "
+                              f"{exc}", "action_error")
+        self.running = False
+        return False
+
+    def end(self) -> None:
+        """The env's step after the physics: reward, end of episode."""
+        out = self.out
+        try:
+            self.obs, reward, terminated, truncated, info = self.env.end_step()
+        except Exception as exc:
+            out.fail(f"env.step raised {type(exc).__name__} at step {out.steps}: {exc}",
+                     "action_error")
+            self.running = False
+            return
+        out.steps += 1
+        out.ret += float(reward)
+        if terminated or truncated:
+            out.metrics = dict(info["episode_metrics"])
+            out.reason = info.get("terminated_reason", "terminated" if terminated else "horizon")
+            self.running = False
+
+    def record(self) -> dict[str, Any]:
+        env, out = self.env, self.out
+        metrics = out.metrics if out.metrics is not None else _partial_metrics(env)
+        metrics["success"] = float(metrics.get(env.family.success_key, math.nan))
+        return {
+            "task_id": env.task_id,
+            "seed": int(self.seed),
+            "steps": out.steps,
+            "return": out.ret,
+            "wall_time_s": self.wall,
+            "terminated_reason": out.reason,
+            "metrics": metrics,
+            "error": out.error,
+            **env_info(env),
+        }
 
 
 def _reset_policy(env: Any, policy: Any, seed: int, out: _Outcome) -> None:
@@ -99,30 +171,6 @@ def _reset_policy(env: Any, policy: Any, seed: int, out: _Outcome) -> None:
             policy.reset(info)
     except Exception as exc:
         out.fail(f"policy.reset raised {type(exc).__name__}: {exc}", "policy_error")
-
-
-def _play(env: Any, policy: Any, obs: Any, step_timeout_s: float | None, out: _Outcome) -> None:
-    """Step ``env`` with ``policy``'s actions until the episode ends or fails."""
-    with StepDeadline(step_timeout_s) as deadline:
-        while out.error is None:
-            action = _act(policy, obs, deadline, step_timeout_s, out)
-            if out.error is not None:
-                break
-            try:
-                obs, reward, terminated, truncated, info = env.step(action)
-            except ActionError as exc:
-                out.fail(f"invalid action at step {out.steps}: {exc}", "action_error")
-                break
-            except Exception as exc:  # e.g. an action numpy cannot convert
-                out.fail(f"env.step raised {type(exc).__name__} at step {out.steps}: {exc}",
-                         "action_error")
-                break
-            out.steps += 1
-            out.ret += float(reward)
-            if terminated or truncated:
-                out.metrics = dict(info["episode_metrics"])
-                out.reason = info.get("terminated_reason", "terminated" if terminated else "horizon")
-                break
 
 
 def _act(policy: Any, obs: Any, deadline: StepDeadline, step_timeout_s: float | None,

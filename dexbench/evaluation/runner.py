@@ -12,7 +12,10 @@ running only the missing episodes; the result holds them all, as an uninterrupte
 ``workers``: run episodes in that many processes (`dexbench.evaluation.parallel`); the records
 are the same as with one. ``step_timeout_s``: a ``policy.act`` call slower than this fails its
 episode (``policy_timeout``). ``suite``: the `dexbench.suites.Suite` (or ``{"name", "version"}``)
-the tasks come from, recorded with the run.
+the tasks come from, recorded with the run. ``batch``: in this process (one worker), run that many
+episodes of a task in lockstep, the physics of all of them on a thread pool
+(`dexbench.evaluation.episode.run_episodes`; one env and one policy instance per episode of the
+batch); the records are the same as one at a time, so the batch is not part of the run config.
 
 ``backend``: ``"local"`` (this process, or ``workers`` processes) or ``"ray"`` (``workers`` Ray
 actors: on the cluster at ``ray_address`` / ``RAY_ADDRESS``, else a local instance; the same
@@ -54,12 +57,13 @@ from __future__ import annotations
 
 import contextlib
 import numbers
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from dexbench.errors import DexBenchError, UnknownTaskError
-from dexbench.evaluation.episode import open_env, run_episode
+from dexbench.evaluation.episode import open_env, run_episodes
 from dexbench.evaluation.privilege import run_is_privileged
 from dexbench.evaluation.provenance import tasks_info
 from dexbench.evaluation.records import build_error_record
@@ -86,6 +90,7 @@ def evaluate(
     backend: str = "local",
     episode_timeout_s: float | None = None,
     ray_address: str | None = None,
+    batch: int = 1,
 ) -> dict[str, Any]:
     """Evaluate ``policy_spec`` on ``task_ids``: ``{"config", "episodes", "summary"}`` (plus
     ``"run_id"`` and ``"store"`` with a store). The arguments, what a failed episode is, resuming
@@ -95,7 +100,7 @@ def evaluate(
 
     check_arguments(policy_spec, episodes, seed, workers=workers, step_timeout_s=step_timeout_s,
                     resume=resume, store=store, backend=backend,
-                    episode_timeout_s=episode_timeout_s)
+                    episode_timeout_s=episode_timeout_s, batch=batch)
     ids = normalise_task_ids(task_ids)
     if not ids:
         raise UnknownTaskError("no tasks to evaluate: pass at least one task id")
@@ -117,7 +122,7 @@ def evaluate(
         _run_jobs([job for job in jobs if job not in results], policy_spec, policy,
                   config["env_kwargs"], finished, workers=int(workers),
                   step_timeout_s=step_timeout_s, backend=backend,
-                  episode_timeout_s=episode_timeout_s, ray_address=ray_address)
+                  episode_timeout_s=episode_timeout_s, ray_address=ray_address, batch=batch)
     finally:
         if db is not None:
             db.close()
@@ -132,7 +137,7 @@ def evaluate(
 # ---------------------------------------------------------------- checks
 def check_arguments(policy_spec: str, episodes: int, seed: int, *, workers: int,
                     step_timeout_s: float | None, resume: bool, store: Any, backend: str,
-                    episode_timeout_s: float | None) -> None:
+                    episode_timeout_s: float | None, batch: int = 1) -> None:
     """`evaluate`'s usage errors that need no task or policy: `ValueError` (a `DexBenchError`
     when the Ray backend's extra is missing), before any work."""
     if episodes < 1:
@@ -141,6 +146,11 @@ def check_arguments(policy_spec: str, episodes: int, seed: int, *, workers: int,
         raise ValueError(f"seed={seed!r}: seeds are integers >= 0")
     if int(workers) < 1:
         raise ValueError(f"workers={workers}: use at least 1 worker")
+    if isinstance(batch, bool) or not isinstance(batch, numbers.Integral) or batch < 1:
+        raise ValueError(f"batch={batch!r}: run at least 1 episode at a time")
+    if int(batch) > 1 and policy_spec.strip().startswith("tcp://"):
+        raise ValueError(f"{policy_spec}: a policy server serves one episode at a time: use "
+                         "--batch 1")
     if int(workers) > 1 and policy_spec.strip().startswith("tcp://"):
         raise ValueError(f"{policy_spec}: a policy server serves one client at a time, so it "
                          "cannot feed several workers: use --workers 1 (or one server per worker)")
@@ -264,7 +274,7 @@ class _Recorder:
 
 def _run_jobs(pending: list[Job], policy_spec: str, policy: Any, env_kwargs: dict[str, Any],
               finished: Finished, *, workers: int, step_timeout_s: float | None, backend: str,
-              episode_timeout_s: float | None, ray_address: str | None) -> None:
+              episode_timeout_s: float | None, ray_address: str | None, batch: int = 1) -> None:
     """Run ``pending``, passing each record to ``finished``: on Ray actors, in worker processes
     (several workers, or an episode timeout: only a separate worker can be killed), else here."""
     if backend == "ray" and pending:
@@ -278,7 +288,7 @@ def _run_jobs(pending: list[Job], policy_spec: str, policy: Any, env_kwargs: dic
         records = run_parallel(pending, policy_spec, env_kwargs, workers, step_timeout_s,
                                episode_timeout_s)
     else:
-        _run_sequential(pending, policy, env_kwargs, step_timeout_s, finished)
+        _run_sequential(pending, policy, env_kwargs, step_timeout_s, finished, batch, policy_spec)
         return
     with contextlib.closing(records):  # an error in `finished` stops the workers at once
         for rec in records:
@@ -286,21 +296,48 @@ def _run_jobs(pending: list[Job], policy_spec: str, policy: Any, env_kwargs: dic
 
 
 def _run_sequential(jobs: list[Job], policy: Any, env_kwargs: dict[str, Any],
-                    step_timeout_s: float | None, finished: Finished) -> None:
-    """Run ``jobs`` ((task, seed), grouped by task) in this process, one env at a time; a task
-    whose env cannot be built gets a `build_error_record` per episode."""
-    env, env_task, error = None, None, None
+                    step_timeout_s: float | None, finished: Finished, batch: int = 1,
+                    policy_spec: str | None = None) -> None:
+    """Run ``jobs`` ((task, seed), grouped by task) in this process, ``batch`` episodes of a task
+    at a time in lockstep (`run_episodes`: one env and one policy per episode of a batch, the
+    physics on a thread pool; the same records as one at a time); a task whose env cannot be
+    built gets a `build_error_record` per episode."""
+    from itertools import groupby
+
+    from dexbench.tasks.vector import PhysicsPool
+
+    pool = PhysicsPool(min(batch, os.cpu_count() or 1))
     try:
-        for tid, ep_seed in jobs:
-            if tid != env_task:
-                if env is not None:
-                    env.close()
-                env, env_task = None, tid
-                env, error = open_env(tid, env_kwargs)
-            if env is None:
-                finished(build_error_record(tid, ep_seed, error or "build_error"))
-            else:
-                finished(run_episode(env, policy, ep_seed, step_timeout_s))
+        for tid, group in groupby(jobs, key=lambda job: job[0]):
+            seeds = [s for _, s in group]
+            _run_task(tid, seeds, policy, env_kwargs, step_timeout_s, finished, batch,
+                      policy_spec, pool)
     finally:
-        if env is not None:
+        pool.close()
+
+
+def _run_task(tid: str, seeds: list[int], policy: Any, env_kwargs: dict[str, Any],
+              step_timeout_s: float | None, finished: Finished, batch: int,
+              policy_spec: str | None, pool: Any) -> None:
+    """The episodes of one task, ``batch`` at a time (see `_run_sequential`)."""
+    from dexbench.policies import load_policy
+
+    n = min(batch, len(seeds))
+    envs: list[Any] = []
+    try:
+        for _ in range(n):
+            env, error = open_env(tid, env_kwargs)
+            if env is None:
+                for s in seeds:
+                    finished(build_error_record(tid, s, error or "build_error"))
+                return
+            envs.append(env)
+        policies = [policy] + [load_policy(policy_spec) for _ in range(n - 1)] if n > 1 else [policy]
+        for i in range(0, len(seeds), n):
+            chunk = seeds[i:i + n]
+            for rec in run_episodes(envs[:len(chunk)], policies[:len(chunk)], chunk,
+                                    step_timeout_s, physics=pool):
+                finished(rec)
+    finally:
+        for env in envs:
             env.close()
