@@ -302,3 +302,33 @@ def test_drop_sensors_and_actuators_leaves_none():
     drop_sensors_and_actuators(spec)
     model = spec.compile()
     assert (model.nu, model.nsensor, model.njnt) == (0, 0, 1)
+
+
+def test_one_tracking_and_one_action_scaling():
+    """`ActuatorMap.tracking` (the env's and the start draws' reference targets) is `targets`
+    with central-difference velocities, zero on held frames; `actions` and `controls` invert."""
+    hand = get_hand("adroit")
+    model, index = build_scene(hand, [])
+    amap = ActuatorMap(model, index.robot_qpos, index.robot_dof, index.actuators)
+    rng = np.random.default_rng(0)
+    q = np.cumsum(rng.normal(0.0, 0.01, (6, hand.nq)), axis=0)
+    hold = np.array([False] * 4 + [True] * 2)
+    qdot = np.gradient(q, axis=0) / 0.025
+    qdot[hold] = 0.0
+    np.testing.assert_array_equal(amap.tracking(q, 0.025, hold), amap.targets(q, qdot))
+    a = rng.uniform(-1, 1, len(index.actuators))
+    np.testing.assert_allclose(amap.actions(amap.controls(a)), a, atol=1e-6)
+    np.testing.assert_allclose(amap.controls(np.ones_like(a)), amap.hi, rtol=1e-12)
+
+
+def test_the_rates_are_the_envs():
+    """One place for the rates (`dexbench.timing`): the model's timestep, the env's substeps and
+    control step, and a reference's frame rate all come from it."""
+    import gymnasium as gym
+
+    from dexbench.timing import CONTROL_DT, CONTROL_HZ, FPS, N_SUBSTEPS, TIMESTEP
+
+    env = gym.make("DexBench/Relocate-mustard-v1").unwrapped
+    assert (env.model.opt.timestep, env.n_substeps, env.control_dt) == (TIMESTEP, N_SUBSTEPS,
+                                                                        CONTROL_DT)
+    assert 1.0 / CONTROL_DT == CONTROL_HZ == FPS == env.reference.fps
