@@ -1,11 +1,14 @@
 """The native vector env: ``gym.make_vec(id, num_envs=N)`` (the ids' ``vector_entry_point``).
 
 N `DexEnv` of one task, stepped together. Each step is `DexEnv.begin_step` for every env (the
-action check and the controls), then the physics of all of them on a persistent thread pool
-(MuJoCo releases the GIL in ``mj_step``, so the physics of different envs runs on different
-cores), then `DexEnv.end_step` for every env (reward, success, record, observation): the single
-env's own step logic, not a second copy. So env i of a batch gives bit for bit the trajectory
-of one env with the same seed and actions (``tests/test_vector.py``).
+action check and the controls, in order, so a bad action raises before any physics), then, on a
+persistent thread pool, each env's physics followed by its `DexEnv.end_step` (reward, success,
+record, observation), or its autoreset: the single env's own step logic, not a second copy.
+MuJoCo releases the GIL in ``mj_step``, so one env's physics runs beside another's Python. Env i
+of a batch gives bit for bit the trajectory of one env with the same seed and actions
+(``tests/test_vector.py``). The Python of each step (``end_step``, about 0.2 ms an env step with
+the info merge) still runs one env at a time: on 2 cores that is what bounds the speed-up
+(``docs/SCALING.md``).
 
 Each env has its own compiled model (70 ms to build; a family may change its model per episode,
 as Conveyor sets its belt speed) and its own data.
@@ -22,6 +25,7 @@ does it: one array per key with a ``_key`` mask of the envs that have it.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -34,10 +38,11 @@ from dexbench.tasks.env import DexEnv
 
 
 class PhysicsPool:
-    """Persistent threads that run each env's physics step (``n_substeps`` of ``mj_step``).
+    """Persistent threads that run each env's physics step (``n_substeps`` of ``mj_step``), or
+    any per-env work (`map`).
 
-    ``threads`` ≤ 1 steps in the calling thread. Envs are dealt round-robin, one chunk per
-    thread, so one step costs one hand-off per thread, not one per env.
+    ``threads`` ≤ 1 runs in the calling thread. Items are dealt round-robin, one chunk per
+    thread, so one call costs one hand-off per thread, not one per env.
     """
 
     def __init__(self, threads: int) -> None:
@@ -45,12 +50,21 @@ class PhysicsPool:
         self._pool = ThreadPoolExecutor(self.threads, "dexbench-physics") if self.threads > 1 else None
 
     def step(self, envs: list[DexEnv]) -> None:
-        if self._pool is None or len(envs) < 2:
-            _step_all(envs)
-            return
-        chunks = [envs[i::self.threads] for i in range(min(self.threads, len(envs)))]
-        for future in [self._pool.submit(_step_all, c) for c in chunks]:
-            future.result()
+        """One control step of physics for every env."""
+        self.map(_physics, envs)
+
+    def map(self, fn: Callable[[Any], Any], items: list) -> list:
+        """``[fn(x) for x in items]``, the chunks on the threads (results in order; the first
+        exception is raised here)."""
+        if self._pool is None or len(items) < 2:
+            return [fn(x) for x in items]
+        n = min(self.threads, len(items))
+        futures = [self._pool.submit(_map_chunk, fn, items[i::n]) for i in range(n)]
+        chunks = [f.result() for f in futures]
+        out = [None] * len(items)
+        for i, chunk in enumerate(chunks):
+            out[i::n] = chunk
+        return out
 
     def close(self) -> None:
         if self._pool is not None:
@@ -58,9 +72,12 @@ class PhysicsPool:
             self._pool = None
 
 
-def _step_all(envs: list[DexEnv]) -> None:
-    for env in envs:
-        mujoco.mj_step(env.model, env.data, nstep=env.n_substeps)
+def _map_chunk(fn: Callable[[Any], Any], items: list) -> list:
+    return [fn(x) for x in items]
+
+
+def _physics(env: DexEnv) -> None:
+    mujoco.mj_step(env.model, env.data, nstep=env.n_substeps)
 
 
 class DexVectorEnv(VectorEnv):
@@ -108,24 +125,34 @@ class DexVectorEnv(VectorEnv):
         if actions.shape[:1] != (self.num_envs,):
             raise ValueError(f"actions have shape {actions.shape}, expected "
                              f"{self.action_space.shape}: one row per env")
-        stepping = [i for i in range(self.num_envs) if not self._autoreset[i]]
-        for i in stepping:
-            self.envs[i].begin_step(actions[i])
-        self.pool.step([self.envs[i] for i in stepping])
+        for i in range(self.num_envs):  # in order, here: a bad action raises before any physics
+            if not self._autoreset[i]:
+                self.envs[i].begin_step(actions[i])
+        # The physics and the rest of each env's step (or its autoreset, which settles the start
+        # with physics too) on the threads: one env's Python overlaps another's physics.
+        results = self.pool.map(self._advance, list(range(self.num_envs)))
         obs = np.zeros(self.observation_space.shape, dtype=self.observation_space.dtype)
         rewards = np.zeros(self.num_envs)
         terminated = np.zeros(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
         infos: dict[str, Any] = {}
-        for i in range(self.num_envs):
-            env = self.envs[i]
+        for i, result in enumerate(results):
             if self._autoreset[i]:
-                obs[i], info = env.reset(options={"start": env.start})
+                obs[i], info = result
             else:
-                obs[i], rewards[i], terminated[i], truncated[i], info = env.end_step()
+                obs[i], rewards[i], terminated[i], truncated[i], info = result
             infos = self._add_info(infos, info, i)
         self._autoreset = terminated | truncated
         return obs, rewards, terminated, truncated, infos
+
+    def _advance(self, i: int):
+        """Env i's step after `begin_step` (its physics, then `end_step`), or its autoreset
+        (a new start from the env's own stream)."""
+        env = self.envs[i]
+        if self._autoreset[i]:
+            return env.reset(options={"start": env.start})
+        _physics(env)
+        return env.end_step()
 
     def close_extras(self, **kwargs: Any) -> None:
         self.pool.close()
