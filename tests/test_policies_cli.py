@@ -248,6 +248,7 @@ def test_cli_evaluate_json(task_ids, tmp_path):
         (["--task", "garbage", "--policy", "zero"], "not a DexBench task id"),
         (["--task", "{task}", "--policy", "no_such_module_xyz:P"], "no module named"),
         (["--task", "{task}", "--policy", "zero", "--reward", "bogus"], "unknown reward module"),
+        (["--task", "{task}", "--policy", "zero", "--physics", "turbo"], "choose one of shipped"),
     ],
 )
 def test_cli_errors_are_one_line(args, match, task_ids, capsys):
