@@ -18,7 +18,6 @@ from dexbench.evaluation.runner import evaluate
 from dexbench.suites import load_suite
 
 CANDIDATES = {
-    "ell_nonoslip": PhysicsProfile("ell_nonoslip", 1, cone="elliptic", noslip_iterations=0),
     "pyr_noslip": PhysicsProfile("pyr_noslip", 1, cone="pyramidal", noslip_iterations=20),
     "pyr_imp100": PhysicsProfile("pyr_imp100", 1, cone="pyramidal", noslip_iterations=0, impratio=100.0),
     "ell_imp100": PhysicsProfile("ell_imp100", 1, cone="elliptic", noslip_iterations=0, impratio=100.0),
@@ -28,7 +27,7 @@ PROFILES.update(CANDIDATES)
 suite = load_suite("default")
 tasks = [t for t in suite.tasks if "/Relocate-" in t or "/Grasp-" in t]
 out = {}
-for name in ["shipped", "fast", *CANDIDATES]:
+for name in ["shipped", "fast", "fast_elliptic", *CANDIDATES]:
     res = evaluate(tasks, "replay", 10, suite.seed, env_kwargs={"physics": name}, workers=1)
     fam = {}
     for e in res["episodes"]:

@@ -20,18 +20,11 @@ import numpy as np
 import pytest
 
 from dexbench.registry import list_tasks
+from tests.family_examples import EXAMPLES
 
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 ROUNDS = 5
-FAMILIES = {
-    "Relocate": "DexBench/Relocate-mustard-v1",
-    "Track": "DexBench/Track-mustard-v1",
-    "Grasp": "DexBench/Grasp-mustard-v1",
-    "Pour": "DexBench/Pour-mustard-v1",
-    "PlaceInside": "DexBench/PlaceInside-mustard-v1",
-    "Bimanual": "DexBench/Bimanual-mustard-carry-adroit-v1",
-    "Conveyor": "DexBench/Conveyor-mustard-v1",
-}
+FAMILIES = EXAMPLES  # one example task per family, the tests' own
 HANDS = ("shadow", "allegro", "leap")
 #: Reward modules timed on the Relocate task (the contact layer runs only for those that need it).
 REWARD_SPECS = ("position", "tracking", "contact_force", "wrench_support", "force_closure",

@@ -1,8 +1,9 @@
 """Vector-env scaling: ``gym.make_vec(id, num_envs=N)`` steps/s for N = 1, 2, 4, 8, 16.
 
-Each figure comes with its ratio to raw physics on the same model: the time of N × ``n_substeps``
-``mj_step`` on one thread, per env step. A ratio below 1 means the batch runs faster than one core
-could run its physics alone. Actions are uniform in ±0.3 (issue "Speed at scale"); episodes end and
+Each figure comes with its ratio to raw physics on the same model: ``n_substeps`` × ``mj_step`` on
+one thread from the states and controls of the single env's own run, per env step (its autoresets'
+settling is in the env's time, not the raw). A ratio below 1 means the batch runs faster than one
+core could run its physics alone. Actions are uniform in ±0.3 (issue "Speed at scale"); episodes end and
 autoreset as in training.
 
 Run: ``python -m pytest benchmarks/test_vector_scaling.py --benchmark-only -s`` (the report test
@@ -23,6 +24,7 @@ TASK = "DexBench/Relocate-mustard-v1"
 SIZES = (1, 2, 4, 8, 16)
 STEPS = 150
 ROUNDS = 5
+STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 def _actions(shape: tuple[int, ...], seed: int = 0) -> np.ndarray:
@@ -38,25 +40,33 @@ def _run_vector(vec, actions: np.ndarray) -> float:
     return (time.perf_counter() - t0) / (len(actions) * vec.num_envs)
 
 
-def _run_single(env, actions: np.ndarray) -> float:
-    """Seconds per step of one env (resetting when an episode ends)."""
-    env.reset(seed=0)
-    t0 = time.perf_counter()
-    for a in actions:
-        _, _, te, tr, _ = env.step(a)
-        if te or tr:
-            env.reset(options={"start": env.unwrapped.start})
-    return (time.perf_counter() - t0) / len(actions)
-
-
-def _raw_physics(env, n: int = 200) -> float:
-    """Seconds of one env step's physics (``n_substeps`` × ``mj_step``) on one thread."""
+def _run_single(env, actions: np.ndarray) -> tuple[float, float]:
+    """Seconds per step of one env over ``actions`` (resetting when an episode ends), and the
+    raw physics (``n_substeps`` × ``mj_step``) per step from the same states and controls."""
     u = env.unwrapped
     u.reset(seed=0)
-    t0 = time.perf_counter()
-    for _ in range(n):
+    saved, spent = [], 0.0
+    for a in actions:
+        t0 = time.perf_counter()
+        u.begin_step(a)
+        spent += time.perf_counter() - t0
+        state = np.empty(mujoco.mj_stateSize(u.model, STATE))
+        mujoco.mj_getState(u.model, u.data, state, STATE)
+        saved.append((state, u.data.ctrl.copy()))
+        t0 = time.perf_counter()
         mujoco.mj_step(u.model, u.data, nstep=u.n_substeps)
-    return (time.perf_counter() - t0) / n
+        _, _, te, tr, _ = u.end_step()
+        if te or tr:
+            u.reset(options={"start": u.start})
+        spent += time.perf_counter() - t0
+    raw = 0.0
+    for state, ctrl in saved:
+        mujoco.mj_setState(u.model, u.data, state, STATE)
+        u.data.ctrl[:] = ctrl
+        t0 = time.perf_counter()
+        mujoco.mj_step(u.model, u.data, nstep=u.n_substeps)
+        raw += time.perf_counter() - t0
+    return spent / len(actions), raw / len(actions)
 
 
 @pytest.mark.parametrize("num_envs", SIZES)
@@ -75,8 +85,9 @@ def test_vector_scaling_report():
     vecs = {n: gym.make_vec(TASK, num_envs=n) for n in SIZES}
     times: dict[str, list[float]] = {"single": [], "raw": [], **{str(n): [] for n in SIZES}}
     for r in range(ROUNDS):
-        times["raw"].append(_raw_physics(single))
-        times["single"].append(_run_single(single, _actions(single.action_space.shape, r)))
+        one, raw = _run_single(single, _actions(single.action_space.shape, r))
+        times["single"].append(one)
+        times["raw"].append(raw)
         for n, vec in vecs.items():
             times[str(n)].append(_run_vector(vec, _actions(vec.action_space.shape, r)))
     raw = statistics.median(times["raw"])

@@ -332,7 +332,7 @@ def _run_task(tid: str, seeds: list[int], policy: Any, env_kwargs: dict[str, Any
                     finished(build_error_record(tid, s, error or "build_error"))
                 return
             envs.append(env)
-        policies = [policy] + [load_policy(policy_spec) for _ in range(n - 1)] if n > 1 else [policy]
+        policies = [policy] + [load_policy(policy_spec) for _ in range(n - 1)]
         for i in range(0, len(seeds), n):
             chunk = seeds[i:i + n]
             for rec in run_episodes(envs[:len(chunk)], policies[:len(chunk)], chunk,

@@ -89,6 +89,8 @@ class DexVectorEnv(VectorEnv):
 
     def __init__(self, task_id: str, num_envs: int, threads: int | None = None,
                  max_episode_steps: int | None = None, **kwargs: Any) -> None:
+        # ``max_episode_steps``: what `gym.make_vec` passes from a spec that has one; a DexBench
+        # env ends its episodes at the task's horizon itself, so it is not used.
         from dexbench.tasks.factory import make_envs
 
         if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
