@@ -34,7 +34,7 @@ for name in ["shipped", "fast", "fast_elliptic", *CANDIDATES]:
         f = e["task_id"].split("/")[1].split("-")[0]
         fam.setdefault(f, []).append(float(e["metrics"].get("success") or 0))
     speed = {}
-    for tid in ["DexBench/Relocate-mustard-v1", "DexBench/Grasp-mustard-v1"]:
+    for tid in ["DexBench/Relocate-mustard-v2", "DexBench/Grasp-mustard-v2"]:
         env, states = tp._replay_states(tid, name)
         speed[tid] = statistics.median(tp._time_from(env, states) for _ in range(3))
     out[name] = {"success": {f: sum(v) / len(v) for f, v in fam.items()},

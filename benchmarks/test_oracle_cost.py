@@ -23,7 +23,7 @@ from dexbench.tasks.factory import make_env
 
 
 def _tasks() -> list[str]:
-    ids = ["DexBench/Relocate-mustard-v1"]
+    ids = ["DexBench/Relocate-mustard-v2"]
     dexycb = list_tasks(family="Relocate", obj="mustard", source="dexycb")
     if dexycb:
         ids.append(dexycb[0].id)

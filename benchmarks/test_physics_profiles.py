@@ -26,7 +26,7 @@ ROUNDS = 7
 
 
 def _tasks() -> list[str]:
-    ids = ["DexBench/Relocate-mustard-v1", "DexBench/Grasp-mustard-v1"]
+    ids = ["DexBench/Relocate-mustard-v2", "DexBench/Grasp-mustard-v2"]
     dexycb = list_tasks(family="Relocate", obj="mustard", source="dexycb")
     return ids + [dexycb[0].id] if dexycb else ids
 

@@ -32,8 +32,8 @@ REWARD_SPECS = ("position", "tracking", "contact_force", "wrench_support", "forc
 
 
 def _tasks() -> list[str]:
-    ids = list(FAMILIES.values()) + [f"DexBench/Relocate-mustard-{h}-v1" for h in HANDS]
-    ids.append("DexBench/Conveyor-tomato_soup_can-panda-v1")
+    ids = list(FAMILIES.values()) + [f"DexBench/Relocate-mustard-{h}-v2" for h in HANDS]
+    ids.append("DexBench/Conveyor-tomato_soup_can-panda-v2")
     dexycb = list_tasks(family="Relocate", obj="mustard", source="dexycb")
     return ids + [dexycb[0].id] if dexycb else ids
 

@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 import pytest
 
-TASK = "DexBench/Relocate-mustard-v1"
+TASK = "DexBench/Relocate-mustard-v2"
 SIZES = (1, 2, 4, 8, 16)
 STEPS = 150
 ROUNDS = 5

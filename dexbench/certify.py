@@ -13,7 +13,7 @@ Files (``out`` defaults to ``<cache>/certify/<name>``):
   ends, so a killed run resumes (``resume=True``) without redoing finished tasks;
 - ``<cache>/imported/certified/<object>__<reference>_certified.npz`` and that folder's
   ``index.json``: the certified references. They register like any imported reference:
-  ``DexBench/Relocate-mustard-s01_20200709_143211_certified-v1``.
+  ``DexBench/Relocate-mustard-s01_20200709_143211_certified-v2``.
 
 A certified reference is the oracle's episode: object poses and robot joints, keypoints and the
 exact actuator controls (``robot_ctrl``) at every control step. The oracle runs the task's seed-0

@@ -20,7 +20,7 @@ KNOWN_HANDS = ("adroit", "adroit_left", "shadow", "shadow_left", "allegro", "all
 #: Multi-finger hands (every family); the arm-and-gripper robots join only where listed.
 DEXTEROUS_HANDS = tuple(h for h in KNOWN_HANDS if h != "panda")
 #: Families whose ids always name the hand, default included: there it names a two-hand model
-#: (``Bimanual-mustard-carry-adroit-v1`` is the Adroit pair, ``adroit`` + ``adroit_left``).
+#: (``Bimanual-mustard-carry-adroit-v2`` is the Adroit pair, ``adroit`` + ``adroit_left``).
 HAND_NAMED_FAMILIES = ("Bimanual",)
 _PART = re.compile(r"^[A-Za-z0-9_]+$")
 _VERSION = re.compile(r"^v(\d+)$")
@@ -56,7 +56,7 @@ def parse_task_id(task_id: str, hands: tuple[str, ...] = KNOWN_HANDS) -> TaskId:
     parts = name.split("-")
     bad = UnknownTaskError(
         f"{task_id!r} is not a DexBench task id: write "
-        "DexBench/<Family>-<object>[-<reference>][-<hand>]-v<N>, e.g. DexBench/Relocate-mustard-v1 "
+        "DexBench/<Family>-<object>[-<reference>][-<hand>]-v<N>, e.g. DexBench/Relocate-mustard-v2 "
         "(`dexbench list` prints them all)"
     )
     if len(parts) < 3 or not all(_PART.match(p) for p in parts[:-1]):

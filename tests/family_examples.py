@@ -2,11 +2,11 @@
 Adroit pair, so the examples build on a machine without Menagerie models)."""
 
 EXAMPLES = {
-    "Relocate": "DexBench/Relocate-mustard-v1",
-    "Track": "DexBench/Track-mustard-v1",
-    "Grasp": "DexBench/Grasp-mustard-v1",
-    "Pour": "DexBench/Pour-mustard-v1",
-    "PlaceInside": "DexBench/PlaceInside-mustard-v1",
-    "Bimanual": "DexBench/Bimanual-mustard-carry-adroit-v1",
-    "Conveyor": "DexBench/Conveyor-mustard-v1",
+    "Relocate": "DexBench/Relocate-mustard-v2",
+    "Track": "DexBench/Track-mustard-v2",
+    "Grasp": "DexBench/Grasp-mustard-v2",
+    "Pour": "DexBench/Pour-mustard-v2",
+    "PlaceInside": "DexBench/PlaceInside-mustard-v2",
+    "Bimanual": "DexBench/Bimanual-mustard-carry-adroit-v2",
+    "Conveyor": "DexBench/Conveyor-mustard-v2",
 }

@@ -12,7 +12,7 @@ import json
 import subprocess
 import sys
 
-TASK = "DexBench/Relocate-mustard-v1"
+TASK = "DexBench/Relocate-mustard-v2"
 #: (seed, start mode) of the whole-episode rollouts and of the start states
 ROLLOUTS = ((3, "object"), (4, "object"), (3, "task"), (4, "task"))
 STARTS = ((11, "object"), (12, "object"), (11, "task+object"), (12, "task+object"))

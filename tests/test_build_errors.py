@@ -32,8 +32,8 @@ from dexbench.evaluation.records import build_error_message
 from dexbench.evaluation.store import SCHEMA_VERSION, StoreError, config_key
 from dexbench.evaluation.summary import is_failed, summarise
 
-OK_TASK = "DexBench/Relocate-mustard-v1"
-BROKEN_TASK = "DexBench/Relocate-banana-v1"  # registered; its build is made to fail below
+OK_TASK = "DexBench/Relocate-mustard-v2"
+BROKEN_TASK = "DexBench/Relocate-banana-v2"  # registered; its build is made to fail below
 
 #: A replay policy whose module, imported in every process that loads it (the parent and each
 #: worker), makes the banana task's build fail and gives each built env a known fingerprint.
@@ -118,7 +118,7 @@ def test_cli_exits_3_and_writes_the_json(tmp_path, broken_policy, capsys):
 
 
 def test_usage_errors_still_exit_2(capsys):
-    assert main(["evaluate", "--task", "DexBench/Relocate-nosuchobject-v1", "--policy", "zero"]) == 2
+    assert main(["evaluate", "--task", "DexBench/Relocate-nosuchobject-v2", "--policy", "zero"]) == 2
     assert "not a registered task" in capsys.readouterr().err
     with pytest.raises(DexBenchError, match="unknown reward module"):  # before any env is built
         evaluate([OK_TASK], "zero", 1, 0, env_kwargs={"reward": "bogus"})
@@ -234,8 +234,8 @@ CREATE TABLE episodes (run_id INTEGER NOT NULL REFERENCES runs(run_id), task_id 
     steps INTEGER NOT NULL, return REAL, wall_time_s REAL, terminated_reason TEXT, error TEXT,
     metrics TEXT NOT NULL, UNIQUE (run_id, task_id, seed));
 INSERT INTO runs VALUES (1, '2024-01-01T00:00:00+00:00', '0.1.0', NULL, NULL, 'zero', 'h', '{}',
-    0, 2, '["DexBench/Relocate-mustard-v1"]', NULL, 'k');
-INSERT INTO episodes VALUES (1, 'DexBench/Relocate-mustard-v1', 0, 0, 0, 5, 1.0, 0.1, 'horizon',
+    0, 2, '["DexBench/Relocate-mustard-v2"]', NULL, 'k');
+INSERT INTO episodes VALUES (1, 'DexBench/Relocate-mustard-v2', 0, 0, 0, 5, 1.0, 0.1, 'horizon',
     NULL, '{"success": 1.0}');
 PRAGMA user_version=1;
 """
@@ -278,7 +278,7 @@ def test_an_unreachable_menagerie_model_is_a_recorded_failed_episode(monkeypatch
     monkeypatch.setattr(mount, "menagerie_root", lambda: None)
     monkeypatch.setenv("MENAGERIE_CACHE_DIR", str(tmp_path))
     monkeypatch.setenv("DEXBENCH_OFFLINE", "1")
-    res = evaluate(["DexBench/Relocate-mustard-leap-v1", OK_TASK], "zero", 1, 0)
+    res = evaluate(["DexBench/Relocate-mustard-leap-v2", OK_TASK], "zero", 1, 0)
     bad, good = res["episodes"]
     msg = _one_line_build_error(bad)
     assert "leap_hand" in msg and "MENAGERIE_ROOT" in msg
@@ -303,7 +303,7 @@ def test_a_corrupt_shipped_file_is_a_recorded_failed_episode(monkeypatch, tmp_pa
     loader.clear_memory_cache()
     synthetic._load_shipped.cache_clear()
     try:
-        res = evaluate([OK_TASK, "DexBench/Relocate-banana-v1"], "zero", 1, 0)
+        res = evaluate([OK_TASK, "DexBench/Relocate-banana-v2"], "zero", 1, 0)
     finally:
         shipped.clear()
         synthetic._load_shipped.cache_clear()
@@ -313,7 +313,7 @@ def test_a_corrupt_shipped_file_is_a_recorded_failed_episode(monkeypatch, tmp_pa
 
 
 def test_a_missing_scan_is_a_recorded_failed_episode(data_root_without_scans):
-    res = evaluate(["DexBench/Relocate-mustard-s01_20200709_143211-v1", OK_TASK], "zero", 1, 0)
+    res = evaluate(["DexBench/Relocate-mustard-s01_20200709_143211-v2", OK_TASK], "zero", 1, 0)
     msg = _one_line_build_error(res["episodes"][0])
     assert "006_mustard_bottle/textured.obj" in msg and "DEXBENCH_DATA" in msg
     assert res["episodes"][1]["error"] is None

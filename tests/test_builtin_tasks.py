@@ -11,7 +11,7 @@ from dexbench.assets.objects import OBJECTS
 
 @pytest.mark.parametrize("short", [o.short for o in OBJECTS])
 def test_builtin_relocate_makes_and_steps(short):
-    env = gym.make(f"DexBench/Relocate-{short}-v1")
+    env = gym.make(f"DexBench/Relocate-{short}-v2")
     obs, info = env.reset(seed=0)
     assert env.unwrapped.reference.meta["source"] == "builtin"
     env.action_space.seed(0)  # unseeded full-range actions can blow the physics up (a known issue)

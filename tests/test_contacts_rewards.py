@@ -22,7 +22,7 @@ from dexbench.wrench import primitive_wrenches, support_directions
 
 def test_contact_forces_hold_the_object_up():
     """During the Grasp hold the hand's contact forces carry the object's weight."""
-    env = gym.make("DexBench/Grasp-mustard-v1", reward="position+contact_force")
+    env = gym.make("DexBench/Grasp-mustard-v2", reward="position+contact_force")
     u = env.unwrapped
     env.reset(seed=0)
     for k in range(u.horizon - 5):
@@ -75,7 +75,7 @@ def test_force_closure_fallback():
 
 
 def test_composed_value_is_the_weighted_sum_of_its_modules():
-    env = gym.make("DexBench/Relocate-mustard-v1", reward="position+0.5*contact_force+2*wrench_support")
+    env = gym.make("DexBench/Relocate-mustard-v2", reward="position+0.5*contact_force+2*wrench_support")
     u = env.unwrapped
     env.reset(seed=0)
     parts = [ComposedReward(s) for s in ("position", "contact_force", "wrench_support")]
@@ -87,10 +87,10 @@ def test_composed_value_is_the_weighted_sum_of_its_modules():
         assert reward == pytest.approx(sum(info["reward_terms"].values()))
 
 
-SAMPLE = ["DexBench/Relocate-mustard-allegro-v1", "DexBench/Track-banana-robotiq-v1",
-          "DexBench/Grasp-mug-leap-v1", "DexBench/Pour-mustard-shadow_left-v1",
-          "DexBench/PlaceInside-foam_brick-v1", "DexBench/Bimanual-mug-carry-allegro-v1",
-          "DexBench/Conveyor-mustard-panda-v1"]
+SAMPLE = ["DexBench/Relocate-mustard-allegro-v2", "DexBench/Track-banana-robotiq-v2",
+          "DexBench/Grasp-mug-leap-v2", "DexBench/Pour-mustard-shadow_left-v2",
+          "DexBench/PlaceInside-foam_brick-v2", "DexBench/Bimanual-mug-carry-allegro-v2",
+          "DexBench/Conveyor-mustard-panda-v2"]
 
 
 @pytest.mark.parametrize("task_id", SAMPLE)
@@ -114,7 +114,7 @@ def test_ablation_smoke(tmp_path):
     from dexbench.cli import main
 
     out = tmp_path / "ablation"
-    assert main(["ablate", "--tasks", "DexBench/Relocate-mustard-v1", "--rewards", "position",
+    assert main(["ablate", "--tasks", "DexBench/Relocate-mustard-v2", "--rewards", "position",
                  "position+wrench_support", "--steps", "1024", "--seeds", "1", "--eval-episodes",
                  "1", "--out", str(out)]) == 0
     runs = (out / "runs.jsonl").read_text().splitlines()

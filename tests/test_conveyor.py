@@ -19,8 +19,8 @@ from dexbench.registry import CONVEYOR_OBJECTS, list_tasks
 from dexbench.rewards.conveyor import GRASP_BONUS, ConveyorReward
 from dexbench.tasks import conveyor as cv
 
-ADROIT_ID = "DexBench/Conveyor-mustard-v1"
-PANDA_ID = "DexBench/Conveyor-tomato_soup_can-panda-v1"
+ADROIT_ID = "DexBench/Conveyor-mustard-v2"
+PANDA_ID = "DexBench/Conveyor-tomato_soup_can-panda-v2"
 
 
 @pytest.fixture(scope="module")
@@ -138,7 +138,7 @@ def test_object_rides_at_the_belt_speed(fixture, request):
 
 @pytest.mark.parametrize("obj", CONVEYOR_OBJECTS)
 def test_every_object_rides_at_both_extreme_speeds(obj):
-    env = gym.make(f"DexBench/Conveyor-{obj}-panda-v1")
+    env = gym.make(f"DexBench/Conveyor-{obj}-panda-v2")
     u = env.unwrapped
     for speed in cv.SPEED_RANGE:
         _, info = env.reset(seed=0, options={"belt_speed": speed})
@@ -358,7 +358,7 @@ def test_scripted_panda_grasp_succeeds(panda):
 @pytest.mark.parametrize("obj", CONVEYOR_OBJECTS)
 @pytest.mark.parametrize("seed", [1, 2])
 def test_scripted_panda_grasps_every_object(obj, seed):
-    env = gym.make(f"DexBench/Conveyor-{obj}-panda-v1")
+    env = gym.make(f"DexBench/Conveyor-{obj}-panda-v2")
     term, trunc, metrics, _ = _scripted_episode(env, seed)
     assert trunc and not term and metrics["conveyor_success"] == 1.0, (obj, seed, metrics)
     env.close()

@@ -15,7 +15,7 @@ import pytest
 import dexbench.registry  # noqa: F401 - makes sure the entry point module imports
 from dexbench.errors import ActionError, DataRootError, ReferenceFormatError, UnknownTaskError
 
-TASK = "DexBench/Relocate-mustard-v1"
+TASK = "DexBench/Relocate-mustard-v2"
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def env():
 
 def test_make_in_fresh_interpreter_without_import():
     code = (
-        "import gymnasium as gym; e = gym.make('DexBench/Relocate-mustard-v1'); "
+        "import gymnasium as gym; e = gym.make('DexBench/Relocate-mustard-v2'); "
         "o, _ = e.reset(seed=0); e.step(e.action_space.sample()); print(o.shape, e.unwrapped.task_id)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -131,11 +131,11 @@ def test_wrong_action_shape_and_nan(env):
 
 def test_unknown_ids():
     with pytest.raises(gym.error.Error):
-        gym.make("DexBench/Relocate-notanobject-v1")
+        gym.make("DexBench/Relocate-notanobject-v2")
     from dexbench.tasks.factory import make_env
 
     with pytest.raises(UnknownTaskError, match="dexbench list"):
-        make_env("DexBench/Relocate-mustard-nosuchref-v1")
+        make_env("DexBench/Relocate-mustard-nosuchref-v2")
     with pytest.raises(UnknownTaskError, match="DexBench/<Family>"):
         make_env("Relocate_mustard")
 
@@ -229,7 +229,7 @@ def test_no_family_subclasses_the_env():
 
 
 def test_public_views_are_read_only_copies_of_this_episode():
-    env = gym.make("DexBench/Relocate-mustard-v1").unwrapped
+    env = gym.make("DexBench/Relocate-mustard-v2").unwrapped
     env.reset(seed=3)
     ref, lay = env.episode_reference(), env.state_layout
     assert ref.object_pos.shape[0] == env.horizon + 1 and not ref.object_pos.flags.writeable

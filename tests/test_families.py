@@ -52,7 +52,7 @@ def test_registry_size_with_the_shared_data(data_root):
 
 
 def test_bimanual_tracks_both_hands():
-    env = gym.make("DexBench/Bimanual-mustard-carry-shadow-v1")
+    env = gym.make("DexBench/Bimanual-mustard-carry-shadow-v2")
     obs, info = env.reset(seed=0)
     assert info["fingertip_pos"].shape == (10, 3) and info["palm_pos"].shape == (2, 3)
     u = env.unwrapped
@@ -68,7 +68,7 @@ def test_bimanual_tracks_both_hands():
 
 
 def test_handover_passes_the_object_between_hands():
-    env = gym.make("DexBench/Bimanual-tomato_soup_can-handover-shadow-v1").unwrapped
+    env = gym.make("DexBench/Bimanual-tomato_soup_can-handover-shadow-v2").unwrapped
     ref = env.reference
     pos = ref.object_pos[:, 0]
     mid = pos[len(pos) // 2]
@@ -85,14 +85,14 @@ def test_handover_passes_the_object_between_hands():
 
 
 def test_pour_and_place_inside_report_their_state():
-    env = gym.make("DexBench/Pour-mustard-v1")
+    env = gym.make("DexBench/Pour-mustard-v2")
     _, info = env.reset(seed=0)
     assert 0.0 <= info["tilt_deg"] < 20.0
     ref = env.unwrapped.reference
     from dexbench.metrics.pour import tilt_deg
 
     assert tilt_deg(ref.object_quat[-1, 0]) > 60.0  # the reference tilts the container
-    env = gym.make("DexBench/PlaceInside-tomato_soup_can-v1")
+    env = gym.make("DexBench/PlaceInside-tomato_soup_can-v2")
     _, info = env.reset(seed=0)
     assert info["inside"] is False
     u = env.unwrapped
@@ -107,7 +107,7 @@ def test_pour_and_place_inside_report_their_state():
 
 def test_grasp_reports_the_wrench_residual_and_the_oracle_tracks_perfectly():
     # From the nominal start: a seeded one moves the object off the reference's first frame.
-    result = evaluate(["DexBench/Grasp-mustard-v1", "DexBench/Track-banana-v1"], "reference", 1, 0,
+    result = evaluate(["DexBench/Grasp-mustard-v2", "DexBench/Track-banana-v2"], "reference", 1, 0,
                       env_kwargs={"start": "nominal"})
     grasp, track = (e["metrics"] for e in result["episodes"])
     assert np.isfinite(grasp["wrench_residual"]) and "hold_s" in grasp

@@ -20,7 +20,7 @@ MOUNTED = [h for h in HAND_NAMES if h not in ("adroit", "adroit_left")]
 
 
 def _tid(hand: str) -> str:
-    return "DexBench/Relocate-mustard-v1" if hand == "adroit" else f"DexBench/Relocate-mustard-{hand}-v1"
+    return "DexBench/Relocate-mustard-v2" if hand == "adroit" else f"DexBench/Relocate-mustard-{hand}-v2"
 
 
 @pytest.mark.parametrize("hand", HAND_NAMES)
@@ -103,9 +103,9 @@ def test_unknown_hand_is_a_one_line_error_naming_the_hands():
     with pytest.raises(AssetError, match="choose one of adroit, adroit_left, shadow"):
         get_hand("inspire")
     with pytest.raises(UnknownTaskError, match="unknown hand 'inspire'"):
-        parse_task_id("DexBench/Relocate-mustard-builtin-inspire-v1")
+        parse_task_id("DexBench/Relocate-mustard-builtin-inspire-v2")
     with pytest.raises(UnknownTaskError, match="nor is 'inspire' a hand"):
-        load_task("DexBench/Relocate-mustard-inspire-v1")
+        load_task("DexBench/Relocate-mustard-inspire-v2")
 
 
 # ---------------------------------------------------------------- adroit_left: the mirror of adroit
@@ -286,11 +286,11 @@ def test_list_marks_and_filters_the_ids_that_need_menagerie(capsys):
 
     assert main(["list", "--family", "Bimanual", "--object", "mug", "--mark"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert "DexBench/Bimanual-mug-carry-adroit-v1" in lines
-    assert "DexBench/Bimanual-mug-carry-shadow-v1  [menagerie]" in lines
+    assert "DexBench/Bimanual-mug-carry-adroit-v2" in lines
+    assert "DexBench/Bimanual-mug-carry-shadow-v2  [menagerie]" in lines
     assert main(["list", "--menagerie", "no", "--source", "builtin"]) == 0
     pip_only = capsys.readouterr().out.split()
-    assert pip_only and all(t.endswith(("-v1",)) and not any(
+    assert pip_only and all(t.endswith(("-v2",)) and not any(
         h in t for h in ("shadow", "allegro", "leap", "robotiq")) for t in pip_only)
 
 
@@ -328,7 +328,30 @@ def test_the_rates_are_the_envs():
 
     from dexbench.timing import CONTROL_DT, CONTROL_HZ, FPS, N_SUBSTEPS, TIMESTEP
 
-    env = gym.make("DexBench/Relocate-mustard-v1").unwrapped
+    env = gym.make("DexBench/Relocate-mustard-v2").unwrapped
     assert (env.model.opt.timestep, env.n_substeps, env.control_dt) == (TIMESTEP, N_SUBSTEPS,
                                                                         CONTROL_DT)
     assert 1.0 / CONTROL_DT == CONTROL_HZ == FPS == env.reference.fps
+
+
+@pytest.mark.parametrize("hand", ["adroit", "adroit_left"])
+def test_arm_servos_are_force_limited_and_full_range_random_actions_stay_finite(hand):
+    # Unlimited, Adroit's stiff arm servos (kp 5000 / 1500) flung the hand at up to ~200 m/s under
+    # random targets and spun the object past ~100 rad/s, where MuJoCo's explicit Euler step of
+    # its gyroscopic term diverges (bad QACC). Every arm / mount servo has a force limit now.
+    env = gym.make(_tid(hand))
+    u = env.unwrapped
+    m, acts = u.model, u.index.actuators
+    arm = acts[m.actuator_gainprm[acts, 0] >= 1000]
+    assert len(arm) == 6 and m.actuator_forcelimited[arm].all()
+    assert (m.actuator_forcerange[arm, 1] <= 300).all()
+    u.failure_distance = float("inf")  # keep the hand and object busy to the horizon
+    rng = np.random.default_rng(1)
+    for seed in range(3):
+        env.reset(seed=seed)
+        for _ in range(u.horizon):
+            _, _, term, trunc, info = env.step(rng.uniform(-1, 1, env.action_space.shape))
+            assert "physics_error" not in info, info["physics_error"]
+            if term or trunc:
+                break
+    env.close()

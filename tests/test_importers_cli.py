@@ -53,14 +53,14 @@ def test_list_filters_by_hand(capsys):
     assert capsys.readouterr().out.strip() == "21"
     assert main(["list", "--family", "Relocate", "--source", "builtin", "--hand", "allegro_left"]) == 0
     ids = capsys.readouterr().out.split()
-    assert len(ids) == 21 and all(i.endswith("-allegro_left-v1") for i in ids)
+    assert len(ids) == 21 and all(i.endswith("-allegro_left-v2") for i in ids)
 
 
 def test_info_prints_the_task_card(capsys):
     from dexbench.assets.hands import get_hand
 
     get_hand("allegro").model()  # skips (conftest) when the Menagerie model cannot be had here
-    assert main(["info", "DexBench/Relocate-mustard-allegro-v1"]) == 0
+    assert main(["info", "DexBench/Relocate-mustard-allegro-v2"]) == 0
     out = capsys.readouterr().out
     for field in ("family", "object", "source", "hand", "horizon", "action size",
                   "observation size", "success", "fingertips"):

@@ -31,7 +31,7 @@ BASELINES = ("zero", "random", "replay")
 BASELINE_SUITES = ("default", "dexycb-relocate-5")
 TINY = {"name": "tiny", "version": 1, "description": "two fast tasks (test)", "requires": "none",
         "seed": 0, "episodes": 2,
-        "tasks": ["DexBench/Relocate-mustard-v1", "DexBench/Track-mustard-v1"], "splits": {}}
+        "tasks": ["DexBench/Relocate-mustard-v2", "DexBench/Track-mustard-v2"], "splits": {}}
 META = {"name": "zero (test)", "authors": ["Test Author"], "policy_type": "state",
         "url": "https://example.org/zero"}
 
@@ -181,10 +181,10 @@ def test_tables_without_matplotlib(board, monkeypatch):
 # ---------------------------------------------------------------- rejected
 def test_hand_edited_summary_is_rejected(board):
     def edit(d):
-        d["summary"]["tasks"]["DexBench/Relocate-mustard-v1"]["success"] = 0.5
+        d["summary"]["tasks"]["DexBench/Relocate-mustard-v2"]["success"] = 0.5
 
     board.add("edited", edit)
-    assert _rejection(board.root) == ("summary edited: Relocate-mustard-v1 success says 0.5, episodes "
+    assert _rejection(board.root) == ("summary edited: Relocate-mustard-v2 success says 0.5, episodes "
                                  "give 0")
 
 
@@ -199,13 +199,13 @@ def test_edited_interval_and_edited_episode_are_rejected(board):
     assert _rejection(board.root).startswith("summary edited: overall E_o_cm 95% CI says")
     shutil.rmtree(board.root / "submissions" / "tiny" / "ci")
     board.add("episode", edit_episode)
-    assert re.match(r"summary edited: Relocate-mustard-v1 E_o_cm says [\d.]+, episodes give "
+    assert re.match(r"summary edited: Relocate-mustard-v2 E_o_cm says [\d.]+, episodes give "
                     r"[\d.]+$", _rejection(board.root))
 
 
 def test_missing_episode_is_rejected(board):
     board.add("partial", lambda d: d["episodes"].pop(1))
-    assert _rejection(board.root) == "missing 1 episode of 4 (e.g. Relocate-mustard-v1 seed 1)"
+    assert _rejection(board.root) == "missing 1 episode of 4 (e.g. Relocate-mustard-v2 seed 1)"
 
 
 def test_wrong_suite_version_is_rejected(board):
@@ -219,14 +219,14 @@ def test_wrong_suite_version_is_rejected(board):
 
 @pytest.mark.parametrize("edit, reason", [
     (lambda d: d["episodes"].__setitem__(1, d["episodes"][0]),
-     "duplicate episode Relocate-mustard-v1 seed 0"),
+     "duplicate episode Relocate-mustard-v2 seed 0"),
     (lambda d: d["config"]["suite"].__setitem__("name", "tiny:some_split"),
      "the run is the split tiny:some_split: the leaderboard takes whole suites"),
     (lambda d: d["config"].__setitem__("seed", 5),
      "the run has 2 episode(s) per task from seed 5; suite tiny v1 asks for 2 from seed 0 "
      "(a privileged entry: at least its first 3)"),
     (lambda d: d["config"]["tasks"].pop(),
-     "the run's tasks are not suite tiny v1's: 1 missing, 0 extra (e.g. DexBench/Track-mustard-v1)"),
+     "the run's tasks are not suite tiny v1's: 1 missing, 0 extra (e.g. DexBench/Track-mustard-v2)"),
     (lambda d: d["config"].__setitem__("env_kwargs", {"augment": True}),
      "env options augment change the task: the suite allows only reward, action_mode, "
      "render_mode, camera"),
@@ -235,7 +235,7 @@ def test_wrong_suite_version_is_rejected(board):
     (lambda d: d["config"].__setitem__("policy", "reference"),
      "policy 'reference' is a privileged oracle: set policy_type: privileged"),
     (lambda d: d["episodes"][2].update(error="policy.act raised", metrics={"success": 1.0}),
-     "episode Track-mustard-v1 seed 0 failed (policy.act raised) but counts success 1"),
+     "episode Track-mustard-v2 seed 0 failed (policy.act raised) but counts success 1"),
     (lambda d: d.pop("summary"), "results.json has no summary"),
     (lambda d: d["config"].__setitem__("tasks", [["not", "an", "id"]]),
      "malformed submission (TypeError: unhashable type: 'list')"),
@@ -274,7 +274,7 @@ def test_cli_prints_one_line_per_rejection_and_exits_nonzero(board, capsys):
     lines = err.strip().splitlines()
     assert len(lines) == 2 and all(line.startswith("rejected  ") for line in lines)
     assert "edited: summary edited: overall success says 0.9, episodes give 0" in lines[0]
-    assert "partial: missing 1 episode of 4 (e.g. Track-mustard-v1 seed 1)" in lines[1]
+    assert "partial: missing 1 episode of 4 (e.g. Track-mustard-v2 seed 1)" in lines[1]
     assert 'data-entry="edited"' not in (board.root / "index.html").read_text()  # valid ones rendered
     assert main(["leaderboard", "build", "--root", str(board.root), "--check"]) == 1
 
@@ -337,8 +337,8 @@ def test_changed_fingerprint_is_flagged_not_rejected(board):
     page = (board.root / "index.html").read_text()
     rows = {e: page.split(f'data-entry="{e}"')[1].split("</tr>")[0]
             for e in ("replay", "same", "changed", "unknown")}
-    assert 'class="badge warn"' in rows["changed"] and "Track-mustard-v1" in rows["changed"]
-    assert "Relocate-mustard-v1" not in rows["changed"].split("title=")[1].split(">")[0]
+    assert 'class="badge warn"' in rows["changed"] and "Track-mustard-v2" in rows["changed"]
+    assert "Relocate-mustard-v2" not in rows["changed"].split("title=")[1].split(">")[0]
     assert all('class="badge warn"' not in rows[e] for e in ("replay", "same", "unknown"))
     readme = (board.root / "README.md").read_text()
     flagged = [line for line in readme.splitlines() if "fingerprint differs (" in line]
@@ -352,16 +352,16 @@ def test_fingerprints_without_a_replay_entry_use_the_majority(board):
     for entry, track in (("a", FP_A), ("b", FP_A), ("c", FP_B)):
         board.add(entry, _fingerprints(Relocate=FP_A, Track=track), meta={**META, "name": entry})
     result = build(board.root)
-    assert fingerprint_flags(result.accepted) == {"c": ("DexBench/Track-mustard-v1",)}
+    assert fingerprint_flags(result.accepted) == {"c": ("DexBench/Track-mustard-v2",)}
 
 
 def test_edited_task_provenance_is_rejected(board):
     def edit(d):
         _fingerprints(Relocate=FP_A, Track=FP_A)(d)
-        d["config"]["provenance"]["tasks"]["DexBench/Track-mustard-v1"]["fingerprint"] = FP_B
+        d["config"]["provenance"]["tasks"]["DexBench/Track-mustard-v2"]["fingerprint"] = FP_B
 
     board.add("edited", edit)
-    assert _rejection(board.root) == (f"config.provenance edited: Track-mustard-v1 fingerprint says "
+    assert _rejection(board.root) == (f"config.provenance edited: Track-mustard-v2 fingerprint says "
                                       f"{FP_B}, its episodes give {FP_A}")
 
 

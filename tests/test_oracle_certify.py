@@ -14,7 +14,7 @@ from dexbench.policies.oracle import OraclePolicy, OracleSettings, _to_frame
 from dexbench.references.reference import Reference
 from dexbench.tasks.factory import make_env
 
-TASK = "DexBench/Relocate-mustard-v1"
+TASK = "DexBench/Relocate-mustard-v2"
 TINY = {"samples": 4, "horizon": 2, "knots": 2, "mode": "mppi"}
 
 
@@ -128,7 +128,7 @@ def test_certified_reference_replays_bit_for_bit(certified_home):
     assert cert["error"] is None
     assert cert["certified"], cert
     cid = cert["certified_task_id"]
-    assert cid == "DexBench/Relocate-mustard-builtin_certified-v1"
+    assert cid == "DexBench/Relocate-mustard-builtin_certified-v2"
     index = json.loads((certified_home / "index.json").read_text())
     assert [r["name"] for r in index["references"]] == ["builtin_certified"]
 
@@ -148,26 +148,26 @@ def test_certify_resumes_without_redoing(tmp_path, monkeypatch):
 
     def fake(task_id, attempts=3, settings=None, save=True, index=True):
         calls.append(task_id)
-        if task_id.endswith("stop-v1"):
+        if task_id.endswith("stop-v2"):
             raise KeyboardInterrupt  # the run is killed here
         return {"task_id": task_id, "certified": True, "attempts": [{}], "metrics": {"SR10": 1.0},
                 "wall_time_s": 1.0, "error": None}
 
     monkeypatch.setattr(cert_mod, "certify_task", fake)
-    ids = ["DexBench/Relocate-a-v1", "DexBench/Relocate-stop-v1", "DexBench/Relocate-c-v1"]
+    ids = ["DexBench/Relocate-a-v2", "DexBench/Relocate-stop-v2", "DexBench/Relocate-c-v2"]
     with pytest.raises(KeyboardInterrupt):
         cert_mod.certify(ids, tmp_path)
     with open(tmp_path / cert_mod.LOG_NAME, "a") as f:
         f.write('{"task_id": "torn')  # a line cut by the kill is ignored
     calls.clear()
-    ids[1] = "DexBench/Relocate-b-v1"
+    ids[1] = "DexBench/Relocate-b-v2"
     done = cert_mod.certify(ids, tmp_path)
-    assert calls == ["DexBench/Relocate-b-v1", "DexBench/Relocate-c-v1"]
+    assert calls == ["DexBench/Relocate-b-v2", "DexBench/Relocate-c-v2"]
     assert list(done) == ids
 
 
 def test_a_task_that_cannot_be_certified_is_recorded():
-    cert = cert_mod.certify_task("DexBench/Relocate-nosuchthing-v1", attempts=1)
+    cert = cert_mod.certify_task("DexBench/Relocate-nosuchthing-v2", attempts=1)
     assert cert["certified"] is False and cert["error"]
 
 
@@ -180,7 +180,7 @@ def test_publish_and_lookup(tmp_path):
     assert doc["certified"] == 1 and doc["tasks"][TASK]["metrics"] == {"SR10": 1.0, "E_o_cm": 1.2346}
     found = cert_mod.certificate_for(TASK, tmp_path)
     assert found["attempts"] == 2 and found["published_in"] == "demo.json"
-    assert cert_mod.certificate_for("DexBench/Relocate-mug-v1", tmp_path) is None
+    assert cert_mod.certificate_for("DexBench/Relocate-mug-v2", tmp_path) is None
 
 
 def test_task_card_shows_the_certificate(tmp_path, monkeypatch, capsys):
@@ -216,15 +216,15 @@ def test_retry_failed_reruns_only_the_uncertified(tmp_path, monkeypatch):
 
     def fake(task_id, attempts=3, settings=None, save=True, index=True):
         calls.append((task_id, attempts))
-        return {"task_id": task_id, "certified": attempts > 1 or task_id.endswith("a-v1"),
+        return {"task_id": task_id, "certified": attempts > 1 or task_id.endswith("a-v2"),
                 "attempts": [{}] * attempts, "metrics": {}, "wall_time_s": 1.0, "error": None}
 
     monkeypatch.setattr(cert_mod, "certify_task", fake)
-    ids = ["DexBench/Relocate-a-v1", "DexBench/Relocate-b-v1"]
+    ids = ["DexBench/Relocate-a-v2", "DexBench/Relocate-b-v2"]
     cert_mod.certify(ids, tmp_path, attempts=1)
     calls.clear()
     done = cert_mod.certify(ids, tmp_path, attempts=3, retry_failed=True)
-    assert calls == [("DexBench/Relocate-b-v1", 3)]
+    assert calls == [("DexBench/Relocate-b-v2", 3)]
     assert all(c["certified"] for c in done.values())
 
 
@@ -235,14 +235,14 @@ def test_a_suite_can_require_certified_tasks(tmp_path, monkeypatch):
 
     monkeypatch.setattr(cert_mod, "CERTIFICATE_DIR", tmp_path)  # where certify publishes
     monkeypatch.setattr(dexbench.certificates, "CERTIFICATE_DIR", tmp_path)  # where suites look
-    other = "DexBench/Relocate-mug-v1"
+    other = "DexBench/Relocate-mug-v2"
     suite = Suite("demo", 1, "", "none", 0, 1, (TASK, other), require_certified=True)
     cert_mod.publish("demo", [{"task_id": TASK, "certified": True, "attempts": [{}],
                                "wall_time_s": 1.0, "metrics": {}, "error": None},
                               {"task_id": other, "certified": False, "attempts": [{}],
                                "wall_time_s": 1.0, "metrics": {}, "error": None}])
     check_available(suite, (TASK,))
-    with pytest.raises(UnknownTaskError, match="requires certified tasks.*Relocate-mug-v1"):
+    with pytest.raises(UnknownTaskError, match="requires certified tasks.*Relocate-mug-v2"):
         check_available(suite, (TASK, other))
 
 
@@ -255,8 +255,8 @@ def test_killed_certification_resumes_without_redoing(tmp_path):
     import sys
     import time
 
-    ids = ["DexBench/Relocate-mustard-v1", "DexBench/Relocate-mug-v1",
-           "DexBench/Relocate-sugar_box-v1"]
+    ids = ["DexBench/Relocate-mustard-v2", "DexBench/Relocate-mug-v2",
+           "DexBench/Relocate-sugar_box-v2"]
     out = tmp_path / "run"
     env = {**os.environ, "DEXBENCH_IMPORTED": str(tmp_path / "imported"),
            "DEXBENCH_CERTIFIED": str(tmp_path / "imported" / "certified")}

@@ -9,7 +9,7 @@ import pytest
 from dexbench.assets.physics_profiles import PROFILES, physics_profile
 from dexbench.errors import DexBenchError
 
-TASK = "DexBench/Relocate-mustard-v1"
+TASK = "DexBench/Relocate-mustard-v2"
 
 
 def test_profiles_set_the_model_options_and_the_fingerprint():

@@ -26,8 +26,8 @@ from dexbench.policies import (
 )
 from dexbench.registry import list_tasks
 
-BUILTIN_ID = "DexBench/Relocate-mustard-v1"
-BUILTIN_ID2 = "DexBench/Relocate-master_chef_can-v1"
+BUILTIN_ID = "DexBench/Relocate-mustard-v2"
+BUILTIN_ID2 = "DexBench/Relocate-master_chef_can-v2"
 
 
 def _task_ids() -> list[str]:
@@ -211,7 +211,7 @@ def test_evaluate_rejects_bad_ids():
     with pytest.raises(DexBenchError, match="not a DexBench task id"):
         evaluate(["garbage"], "zero", episodes=1, seed=0)
     with pytest.raises(DexBenchError, match="not a registered task"):
-        evaluate(["DexBench/Relocate-mustard-nosuchref-v1"], "zero", episodes=1, seed=0)
+        evaluate(["DexBench/Relocate-mustard-nosuchref-v2"], "zero", episodes=1, seed=0)
 
 
 # ---------------------------------------------------------------- CLI

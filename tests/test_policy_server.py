@@ -33,7 +33,7 @@ from dexbench.policies.protocol import (
 from dexbench.policies.remote import SERVER_ENV_KWARGS, PolicyServerError, RemotePolicy
 from dexbench.policies.server import PolicyServer, serve
 
-TASK = "DexBench/Relocate-mustard-v1"
+TASK = "DexBench/Relocate-mustard-v2"
 ROOT = Path(__file__).resolve().parent.parent
 
 # Seeds 100 and 200 misbehave on the server: the in-process evaluation never uses them.

@@ -23,7 +23,7 @@ from dexbench.evaluation.scheduler import (
     plan_chunks,
 )
 
-JOBS = [(t, s) for t in ("DexBench/Relocate-mustard-v1", "DexBench/Track-banana-v1")
+JOBS = [(t, s) for t in ("DexBench/Relocate-mustard-v2", "DexBench/Track-banana-v2")
         for s in range(3)]
 
 
@@ -105,7 +105,7 @@ def test_every_job_once_in_chunks():
 
 
 def test_idle_workers_take_the_next_chunk():
-    jobs = [(f"DexBench/Relocate-{o}-v1", 0) for o in ("a", "b", "c", "d", "e")]
+    jobs = [(f"DexBench/Relocate-{o}-v2", 0) for o in ("a", "b", "c", "d", "e")]
     t = FakeTransport()
     recs = run(t, jobs=jobs, workers=2)
     assert sorted((r["task_id"], r["seed"]) for r in recs) == jobs

@@ -162,7 +162,7 @@ def test_frozen_hand_track_references_gate_on_the_object(data_root):
     tcdm = [e.id for e in list_tasks(family="Track", source="tcdm")]
     if not tcdm:
         pytest.skip("no TCDM/GRAB Track tasks in the shared data")
-    env = make_env("DexBench/Track-grab_banana-pass1-v1" if "DexBench/Track-grab_banana-pass1-v1"
+    env = make_env("DexBench/Track-grab_banana-pass1-v2" if "DexBench/Track-grab_banana-pass1-v2"
                    in tcdm else tcdm[0])
     assert env.reference.meta.get("hand_reference") == "pregrasp_only"
     env.reset(seed=0)
@@ -176,7 +176,7 @@ def test_frozen_hand_track_references_gate_on_the_object(data_root):
 
 
 def test_a_symmetric_object_is_scored_with_add_s():
-    env = make_env("DexBench/Track-tomato_soup_can-v1", teleport_object=True, start="nominal")
+    env = make_env("DexBench/Track-tomato_soup_can-v2", teleport_object=True, start="nominal")
     env.reset(seed=0)
     done = False
     k = 0
@@ -190,9 +190,9 @@ def test_a_symmetric_object_is_scored_with_add_s():
 
 
 @pytest.mark.parametrize("task_id, lower, higher", [
-    ("DexBench/Track-mustard-v1", ("E_r_deg", "E_t_cm", "E_ft_cm", "ADD_cm"),
+    ("DexBench/Track-mustard-v2", ("E_r_deg", "E_t_cm", "E_ft_cm", "ADD_cm"),
      ("ADD_AUC", "track_success")),
-    ("DexBench/Relocate-mustard-v1", ("E_o_cm", "E_h_cm"), ("SR_o", "SR_h", "SR10_contact")),
+    ("DexBench/Relocate-mustard-v2", ("E_o_cm", "E_h_cm"), ("SR_o", "SR_h", "SR10_contact")),
 ])
 def test_holding_zero_and_fling_and_stop_never_beat_replay(task_id, lower, higher):
     """`hold` (always the first reference action), `zero` and `fling` (replay, then every action
@@ -274,8 +274,8 @@ def test_tables_and_lines_show_each_familys_columns(episodes):
 def test_failed_records_zero_their_own_familys_success():
     from dexbench.evaluation.records import failed_record
 
-    rec = failed_record("DexBench/Track-mustard-v1", 0, "build_error", "boom")
+    rec = failed_record("DexBench/Track-mustard-v2", 0, "build_error", "boom")
     assert rec["metrics"]["track_success"] == 0.0 and rec["metrics"]["success"] == 0.0
     assert "SR10" not in rec["metrics"] and math.isnan(rec["metrics"]["E_t_cm"])
-    rec = failed_record("DexBench/Relocate-mustard-v1", 0, "build_error", "boom")
+    rec = failed_record("DexBench/Relocate-mustard-v2", 0, "build_error", "boom")
     assert rec["metrics"]["SR10"] == 0.0 and rec["metrics"]["SR10_contact"] == 0.0

@@ -15,9 +15,9 @@ from dexbench.errors import AssetError
 
 dexbench.registry.register_all()
 
-ADROIT_SAMPLE = ("DexBench/Relocate-mustard-v1", "DexBench/Track-mug-builtin_far-v1",
-                 "DexBench/Grasp-sugar_box-v1", "DexBench/Pour-mug-v1",
-                 "DexBench/PlaceInside-tomato_soup_can-v1", "DexBench/Conveyor-mustard-v1")
+ADROIT_SAMPLE = ("DexBench/Relocate-mustard-v2", "DexBench/Track-mug-builtin_far-v2",
+                 "DexBench/Grasp-sugar_box-v2", "DexBench/Pour-mug-v2",
+                 "DexBench/PlaceInside-tomato_soup_can-v2", "DexBench/Conveyor-mustard-v2")
 
 
 def _no_local_computation(monkeypatch):
@@ -109,10 +109,10 @@ def test_a_corrupt_shipped_file_is_a_one_line_error_naming_it(monkeypatch, tmp_p
 def test_shipped_data_off_recomputes_the_same_task(monkeypatch, tmp_path):
     """The builder's own check: with the shipped data off, this machine recomputes identical
     bytes for a built-in Adroit task (the data CI tested is what this code makes)."""
-    fp = gym.make("DexBench/Relocate-banana-v1").unwrapped.fingerprint
+    fp = gym.make("DexBench/Relocate-banana-v2").unwrapped.fingerprint
     _fresh_caches(monkeypatch, tmp_path)
     monkeypatch.setenv("DEXBENCH_SHIPPED", "0")
-    env = gym.make("DexBench/Relocate-banana-v1").unwrapped
+    env = gym.make("DexBench/Relocate-banana-v2").unwrapped
     assert env.fingerprint == fp, (
         "built-in data recomputed here differs from the shipped data: coacd or the demonstrator "
         "is not reproducible on this machine (the shipped data is what every machine uses)")
@@ -131,12 +131,12 @@ def test_fingerprint_is_the_same_with_and_without_a_data_root(monkeypatch, tmp_p
 
 
 def test_fingerprint_changes_with_what_defines_the_task():
-    base = gym.make("DexBench/Relocate-mustard-v1").unwrapped
-    again = gym.make("DexBench/Relocate-mustard-v1").unwrapped
+    base = gym.make("DexBench/Relocate-mustard-v2").unwrapped
+    again = gym.make("DexBench/Relocate-mustard-v2").unwrapped
     assert base.fingerprint == again.fingerprint and len(base.fingerprint) == 64
-    assert gym.make("DexBench/Relocate-mustard-v1", reward="tracking").unwrapped.fingerprint \
+    assert gym.make("DexBench/Relocate-mustard-v2", reward="tracking").unwrapped.fingerprint \
         != base.fingerprint
-    assert gym.make("DexBench/Relocate-mustard-builtin_far-v1").unwrapped.fingerprint \
+    assert gym.make("DexBench/Relocate-mustard-builtin_far-v2").unwrapped.fingerprint \
         != base.fingerprint
     from dexbench.tasks.fingerprint import task_fingerprint
 
@@ -149,16 +149,16 @@ def test_fingerprint_changes_with_what_defines_the_task():
 
 
 def test_builtin_tasks_can_ask_for_the_scanned_meshes(data_root):
-    env = gym.make("DexBench/Relocate-mustard-v1", object_mesh="ycb").unwrapped
+    env = gym.make("DexBench/Relocate-mustard-v2", object_mesh="ycb").unwrapped
     assert env.object_mesh == "ycb"
-    assert env.fingerprint != gym.make("DexBench/Relocate-mustard-v1").unwrapped.fingerprint
+    assert env.fingerprint != gym.make("DexBench/Relocate-mustard-v2").unwrapped.fingerprint
 
 
 def test_a_dexycb_task_without_its_scan_is_an_error_not_a_fallback(data_root_without_scans):
     from dexbench.tasks.factory import make_env
 
     with pytest.raises(AssetError) as err:
-        make_env("DexBench/Relocate-mustard-s01_20200709_143211-v1")
+        make_env("DexBench/Relocate-mustard-s01_20200709_143211-v2")
     msg = str(err.value)
     assert "\n" not in msg and "YCB scan" in msg and "DEXBENCH_DATA" in msg
 
@@ -200,7 +200,7 @@ def test_every_builtin_pip_hand_id_has_one_fingerprint_with_and_without_data(dat
 
 
 def test_grab_track_tasks_use_the_grab_meshes(data_root):
-    env = gym.make("DexBench/Track-grab_hammer-use1-v1").unwrapped
+    env = gym.make("DexBench/Track-grab_hammer-use1-v2").unwrapped
     assert env.object_mesh == "grab" and len(env.fingerprint) == 64
     env.reset(seed=0)
     env.step(env.action_space.sample() * 0)

@@ -15,7 +15,7 @@ from dexbench.policies.baselines import ReplayPolicy, ZeroPolicy
 from dexbench.tasks import starts
 from dexbench.tasks.factory import load_task, make_env
 
-TASK = "DexBench/Relocate-mustard-v1"
+TASK = "DexBench/Relocate-mustard-v2"
 
 
 def _start(env, **reset):
@@ -96,9 +96,9 @@ def test_task_start_moves_everything_rigidly_and_replay_still_works():
 
 
 @pytest.mark.parametrize("task_id", [
-    TASK, "DexBench/Relocate-mustard-adroit_left-v1", "DexBench/Bimanual-mustard-carry-adroit-v1",
-    "DexBench/Relocate-mustard-shadow-v1", "DexBench/Relocate-mustard-allegro-v1",
-    "DexBench/Relocate-mustard-robotiq-v1"])
+    TASK, "DexBench/Relocate-mustard-adroit_left-v2", "DexBench/Bimanual-mustard-carry-adroit-v2",
+    "DexBench/Relocate-mustard-shadow-v2", "DexBench/Relocate-mustard-allegro-v2",
+    "DexBench/Relocate-mustard-robotiq-v2"])
 def test_moved_joints_reproduce_the_moved_keypoints(task_id):
     """(a) re-solves the mount joints analytically: their forward kinematics is the moved hand."""
     env = make_env(task_id, start="task")
@@ -153,8 +153,8 @@ def test_start_is_part_of_the_task_config_and_fingerprint():
 
 def test_hands_without_a_mount_and_conveyor_refuse_the_task_start():
     with pytest.raises(ValueError, match="belt speed"):
-        make_env("DexBench/Conveyor-mustard-v1", start="task")
-    assert make_env("DexBench/Conveyor-mustard-v1").start == "nominal"
+        make_env("DexBench/Conveyor-mustard-v2", start="task")
+    assert make_env("DexBench/Conveyor-mustard-v2").start == "nominal"
 
 
 @pytest.mark.parametrize("start", ["object", "task+object"])
@@ -196,7 +196,7 @@ def test_relocate_goal_is_the_object_where_it_has_risen_10_cm():
 
 
 def test_doing_nothing_never_reaches_a_cut_goal():
-    for tid in (TASK, "DexBench/Relocate-banana-v1"):
+    for tid in (TASK, "DexBench/Relocate-banana-v2"):
         env = make_env(tid)
         for seed in (0, 1):
             assert run_episode(env, ZeroPolicy(), seed)["metrics"]["SR10"] == 0.0
@@ -205,11 +205,11 @@ def test_doing_nothing_never_reaches_a_cut_goal():
 def test_a_reference_that_never_rises_10_cm_is_flagged_and_left_out():
     from dexbench.suites import load_suite, reference_flags
 
-    tid = "DexBench/Relocate-scissors-v1"  # the built-in scissors rise 8.8 cm
+    tid = "DexBench/Relocate-scissors-v2"  # the built-in scissors rise 8.8 cm
     assert load_task(tid).reference.meta["relocate_cut"]["frame"] is None
     assert "never rises" in reference_flags(tid)[0]
     assert tid not in load_suite("default").tasks and TASK in load_suite("default").tasks
-    assert reference_flags("DexBench/Track-scissors-v1") == []  # a Relocate rule only
+    assert reference_flags("DexBench/Track-scissors-v2") == []  # a Relocate rule only
 
 
 def test_the_cut_comes_after_retargeting(monkeypatch):
@@ -225,16 +225,17 @@ def test_the_cut_comes_after_retargeting(monkeypatch):
         return real(ref, hand, shipped_as=shipped_as)
 
     monkeypatch.setattr(factory, "for_hand", spy)
-    task = factory.load_task("DexBench/Relocate-mustard-shadow-v1")
+    task = factory.load_task("DexBench/Relocate-mustard-shadow-v2")
     assert seen == [task.reference.meta["relocate_cut"]["clip_frames"]]
 
 
 # ---------------------------------------------------------------------------- versions
-def test_v0_ids_are_refused_with_a_pointer_to_the_versioning_notes():
+@pytest.mark.parametrize("old", [0, 1])
+def test_older_ids_are_refused_with_a_pointer_to_the_versioning_notes(old):
     with pytest.raises(UnknownTaskError, match="VERSIONING"):
-        make_env("DexBench/Relocate-mustard-v0")
+        make_env(f"DexBench/Relocate-mustard-v{old}")
     with pytest.raises(gym.error.Error):
-        gym.make("DexBench/Relocate-mustard-v0")
+        gym.make(f"DexBench/Relocate-mustard-v{old}")
 
 
 def test_suites_run_ten_seeded_object_start_episodes():
@@ -252,7 +253,7 @@ def test_dexycb_references_start_on_the_table(data_root):
     """The floating references are lowered onto the table with their whole demonstration."""
     from dexbench.references import library
 
-    floating = "DexBench/Relocate-banana-s06_20200918_115025-v1"  # captured 6 cm up
+    floating = "DexBench/Relocate-banana-s06_20200918_115025-v2"  # captured 6 cm up
     env = make_env(floating, start="nominal")
     raw = library.load(library.find("banana", "s06_20200918_115025"), mesh="ycb")
     dz = env.reference.meta["anchor_dz"]
@@ -274,8 +275,8 @@ def test_dexycb_references_start_on_the_table(data_root):
 def test_a_reference_whose_object_tips_over_is_flagged(data_root):
     from dexbench.suites import load_suite, reference_flags
 
-    tipping = "DexBench/Relocate-scissors-s02_20200813_154848-v1"
-    resting = "DexBench/Relocate-mustard-s01_20200709_143211-v1"
+    tipping = "DexBench/Relocate-scissors-s02_20200813_154848-v2"
+    resting = "DexBench/Relocate-mustard-s01_20200709_143211-v2"
     assert "does not rest" in reference_flags(tipping)[0]
     assert reference_flags(resting) == []
     check = starts.settle_check(make_env(resting))
@@ -287,7 +288,7 @@ def test_a_reference_whose_object_tips_over_is_flagged(data_root):
 def test_task_card_shows_the_start_the_cut_and_the_flags(capsys, data_root):
     from dexbench.cli import main
 
-    assert main(["info", "DexBench/Relocate-scissors-s02_20200813_154848-v1"]) == 0
+    assert main(["info", "DexBench/Relocate-scissors-s02_20200813_154848-v2"]) == 0
     card = capsys.readouterr().out
     for text in ("start ", "(b) object yaw", "relocate cut", "settled start", "FLAGGED",
                  "left out of the suites"):

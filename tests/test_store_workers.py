@@ -32,7 +32,7 @@ from dexbench.evaluation import (
 from dexbench.evaluation.scheduler import plan_chunks
 from dexbench.evaluation.store import config_key
 
-TASKS = ["DexBench/Relocate-mustard-v1", "DexBench/Relocate-banana-v1"]
+TASKS = ["DexBench/Relocate-mustard-v2", "DexBench/Relocate-banana-v2"]
 REPO = Path(dexbench.__file__).resolve().parent.parent  # the code under test, for subprocesses
 
 
@@ -214,7 +214,7 @@ def test_sigkill_then_resume_matches_uninterrupted(tmp_path, reference_random):
 
     rep = _cli("report", str(store))
     assert rep.returncode == 0, rep.stderr
-    assert "| Relocate-banana-v1 |" in rep.stdout and "| **overall** |" in rep.stdout
+    assert "| Relocate-banana-v2 |" in rep.stdout and "| **overall** |" in rep.stdout
     rep_json = _cli("report", str(out))
     assert rep_json.returncode == 0 and markdown_table(summarise(resumed["episodes"])) \
         in rep_json.stdout
@@ -232,8 +232,8 @@ def test_workers_split_one_task(tmp_path):
     """One task, 4 episodes on 2 workers: the task is split, so some episodes run on a fresh env
     in one process and on a used one in the other; the records do not care."""
     assert len(plan_chunks([("t", s) for s in range(4)], 2)) == 2
-    one = evaluate(["DexBench/Track-mustard-v1"], "random", episodes=4, seed=3)
-    two = evaluate(["DexBench/Track-mustard-v1"], "random", episodes=4, seed=3, workers=2,
+    one = evaluate(["DexBench/Track-mustard-v2"], "random", episodes=4, seed=3)
+    two = evaluate(["DexBench/Track-mustard-v2"], "random", episodes=4, seed=3, workers=2,
                    store=tmp_path / "w.sqlite")
     _assert_same_episodes(two["episodes"], one["episodes"])
     with ResultsStore(tmp_path / "w.sqlite") as db:
@@ -429,14 +429,14 @@ def test_bootstrap_ci():
     assert hi - lo < 0.7
     wide = bootstrap_ci([0, 1])
     assert wide[0] == 0.0 and wide[1] == 1.0
-    summary = summarise([{"task_id": "DexBench/X-a-v1", "metrics": {"success": v}, "error": None}
+    summary = summarise([{"task_id": "DexBench/X-a-v2", "metrics": {"success": v}, "error": None}
                          for v in sample])
     block = summary["overall"]
     assert block["success"] == 0.6 and block["ci95"]["success"] == [lo, hi]
-    assert summary["tasks"]["DexBench/X-a-v1"]["ci95"]["success"] == [lo, hi]
+    assert summary["tasks"]["DexBench/X-a-v2"]["ci95"]["success"] == [lo, hi]
     table = markdown_table(summary, keys=["success"])
     assert table.splitlines()[0] == "| task | success | episodes | failed |"
-    assert f"| X-a-v1 | 0.60 [{lo:.2f}, {hi:.2f}] | 10 | 0 |" in table
+    assert f"| X-a-v2 | 0.60 [{lo:.2f}, {hi:.2f}] | 10 | 0 |" in table
 
 
 def test_console_progress():

@@ -10,7 +10,7 @@ from gymnasium.vector import AutoresetMode
 from dexbench.errors import ActionError
 from dexbench.tasks.vector import DexVectorEnv
 
-TASK = "DexBench/Relocate-mustard-v1"
+TASK = "DexBench/Relocate-mustard-v2"
 
 
 @pytest.fixture(scope="module")
@@ -148,7 +148,7 @@ def test_evaluate_in_batches_gives_the_same_records():
     from dexbench.evaluation import evaluate
 
     def records(**kw):
-        res = evaluate([TASK, "DexBench/Grasp-mustard-v1"], "random", 3, 0, **kw)
+        res = evaluate([TASK, "DexBench/Grasp-mustard-v2"], "random", 3, 0, **kw)
         return [{k: v for k, v in e.items() if k != "wall_time_s"} for e in res["episodes"]]
 
     assert records(batch=2) == records()

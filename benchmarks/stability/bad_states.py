@@ -1,6 +1,6 @@
 """Count MuJoCo's bad-state warnings (BADQACC/BADQPOS/BADQVEL) under uniformly random actions.
 
-    python benchmarks/stability/bad_states.py --tasks DexBench/Relocate-mustard-v1 \
+    python benchmarks/stability/bad_states.py --tasks DexBench/Relocate-mustard-v2 \
         --scale 0.3 --episodes 20 [--dump DIR] [--set noslip_iterations=0 ...]
 
 Each episode: reset(seed=i), then actions rng.uniform(-scale, scale) in absolute mode until the

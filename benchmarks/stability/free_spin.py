@@ -4,7 +4,7 @@ spin. Shows the numerical mechanism of DexBench's bad-state warnings: explicit E
 the gyroscopic term ω × Iω explicitly, which adds energy each step (about (ω·dt)² relative), so an
 anisotropic body spinning at ≳ 100 rad/s diverges within a fraction of a second.
 
-    python benchmarks/stability/free_spin.py DexBench/Relocate-mustard-v1 DexBench/Relocate-large_marker-v1
+    python benchmarks/stability/free_spin.py DexBench/Relocate-mustard-v2 DexBench/Relocate-large_marker-v2
 """
 
 from __future__ import annotations
@@ -57,4 +57,4 @@ def main(tasks: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or ["DexBench/Relocate-mustard-v1"])
+    main(sys.argv[1:] or ["DexBench/Relocate-mustard-v2"])

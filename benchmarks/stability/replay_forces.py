@@ -2,7 +2,7 @@
 the headline success plus the peak servo forces of the arm / mount joints, to see whether a
 force limit binds on a reference and whether a physics change alters replay.
 
-    python benchmarks/stability/replay_forces.py DexBench/Relocate-mustard-v1 ... \
+    python benchmarks/stability/replay_forces.py DexBench/Relocate-mustard-v2 ... \
         [--seeds 0 1 2] [--set tweak.arm_force=300 ...]
 """
 

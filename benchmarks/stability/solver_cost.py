@@ -1,7 +1,7 @@
 """What drives the constraint-solver cost of one `mj_step` on a DexBench task: impratio, the
 number of contacts (object margin, condim), islands, noslip, the cone, the integrator.
 
-    python benchmarks/stability/solver_cost.py DexBench/Relocate-mustard-v1 --rounds 7
+    python benchmarks/stability/solver_cost.py DexBench/Relocate-mustard-v2 --rounds 7
 
 States: every control step of a replay of the task's reference (nominal start), so the contact
 load is that of manipulation; each configuration replays the reference itself (a contact margin

@@ -2,7 +2,7 @@
 the object (which geoms, penetration, normal force) and the largest qacc, to find where a
 bad-state warning starts.
 
-    python benchmarks/stability/trace_event.py DexBench/Relocate-mustard-v1 --scale 0.3 --episode 1
+    python benchmarks/stability/trace_event.py DexBench/Relocate-mustard-v2 --scale 0.3 --episode 1
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ Success: the Track gate and ADD-AUC over all objects and both hands' fingertips 
 five-finger hands), over the whole horizon; ``info["is_success"]``: the gate so far. The episode
 fails when either hand loses its object (SPEC §4: any object 0.25 m off its reference). Default
 reward: ``tracking``. Hands: ``adroit`` (adroit + adroit_left), ``shadow`` and ``allegro`` (the
-models with a left hand); the id's hand names the model, e.g. ``Bimanual-mustard-carry-shadow-v1``.
+models with a left hand); the id's hand names the model, e.g. ``Bimanual-mustard-carry-shadow-v2``.
 """
 
 from __future__ import annotations

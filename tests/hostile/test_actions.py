@@ -10,7 +10,7 @@ import pytest
 import dexbench  # noqa: F401
 from dexbench.errors import ActionError
 
-TASK = "DexBench/Relocate-mustard-v1"
+TASK = "DexBench/Relocate-mustard-v2"
 
 
 @pytest.fixture(scope="module")

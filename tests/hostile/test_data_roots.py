@@ -54,8 +54,8 @@ def test_registration_survives_a_stray_file(root):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", library.SkippedReferenceWarning)
         ids = [e.id for e in iter_tasks()]
-    assert "DexBench/Relocate-mustard-v1" in ids
-    assert "DexBench/Relocate-mustard-s01_20200709_143211-v1" in ids
+    assert "DexBench/Relocate-mustard-v2" in ids
+    assert "DexBench/Relocate-mustard-s01_20200709_143211-v2" in ids
 
 
 def _index(root, rows):

@@ -20,7 +20,7 @@ from dexbench.rewards import parse_reward_spec
 from dexbench.tasks.factory import make_env
 from dexbench.tasks.options import check_env_options
 
-TASK = "DexBench/Relocate-mustard-v1"
+TASK = "DexBench/Relocate-mustard-v2"
 
 
 def _one_line(exc: pytest.ExceptionInfo) -> str:

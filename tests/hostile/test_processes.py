@@ -16,7 +16,7 @@ import pytest
 from dexbench.evaluation.store import ResultsStore, StoreError
 
 CODE = Path(__file__).resolve().parents[2]
-TASKS = ("DexBench/Relocate-mustard-v1", "DexBench/Relocate-sugar_box-v1")
+TASKS = ("DexBench/Relocate-mustard-v2", "DexBench/Relocate-sugar_box-v2")
 
 
 def _children(pid: int) -> list[int]:

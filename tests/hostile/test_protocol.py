@@ -370,7 +370,7 @@ def test_bogus_env_kwargs_stop_evaluate_with_one_line(capsys):
 
     reply = {"type": "hello", "protocol": 1, "env_kwargs": {"reward": {"nested": [[[]]]}}}
     with _fake_server(hello=encode_message(reply)) as p:
-        rc = main(["evaluate", "--task", "DexBench/Relocate-mustard-v1", "--policy",
+        rc = main(["evaluate", "--task", "DexBench/Relocate-mustard-v2", "--policy",
                    f"tcp://127.0.0.1:{p}?timeout=1", "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "env_kwargs['reward']" in err

@@ -32,7 +32,7 @@ from dexbench.leaderboard import validate as validate_mod
 from dexbench.leaderboard.render import boards, markdown, page
 from dexbench.leaderboard.validate import Rejected, load_submission
 
-TASKS = ["DexBench/Relocate-mustard-v1", "DexBench/Track-mustard-v1"]
+TASKS = ["DexBench/Relocate-mustard-v2", "DexBench/Track-mustard-v2"]
 TINY = {"name": "tiny", "version": 1, "description": "two tasks (hostile tests)", "requires": "none",
         "seed": 0, "episodes": 2, "tasks": TASKS, "splits": {}}
 ONE = {**TINY, "name": "one", "episodes": 1, "tasks": TASKS[:1]}
@@ -222,21 +222,21 @@ def _episode(i: int, record: dict | None = None, **metrics):
 
 @pytest.mark.parametrize("edit, reason", [
     (_episode(1, success=None),
-     "episode Relocate-mustard-v1 seed 1: success is null: every episode counts (0 for a failed "
+     "episode Relocate-mustard-v2 seed 1: success is null: every episode counts (0 for a failed "
      "one)"),
     (_episode(1, success=None, record={"error": "policy.act raised"}),
-     "episode Relocate-mustard-v1 seed 1: success is null: every episode counts (0 for a failed "
+     "episode Relocate-mustard-v2 seed 1: success is null: every episode counts (0 for a failed "
      "one)"),
     (lambda d: (d["episodes"][3]["metrics"].pop("success"), _resummarise(d)),
-     "episode Track-mustard-v1 seed 1: success is missing: every episode counts (0 for a failed "
+     "episode Track-mustard-v2 seed 1: success is missing: every episode counts (0 for a failed "
      "one)"),
     (_episode(0, success=1.0, record={"terminated_reason": "physics_error"}),
-     "episode Relocate-mustard-v1 seed 0 failed (physics_error) but counts success 1"),
-    (_episode(0, success=1.5), "episode Relocate-mustard-v1 seed 0: success 1.5 is outside [0, 1]"),
+     "episode Relocate-mustard-v2 seed 0 failed (physics_error) but counts success 1"),
+    (_episode(0, success=1.5), "episode Relocate-mustard-v2 seed 0: success 1.5 is outside [0, 1]"),
     (_episode(0, success=True),
-     "episode Relocate-mustard-v1 seed 0: metric 'success' is not a finite number or null"),
+     "episode Relocate-mustard-v2 seed 0: metric 'success' is not a finite number or null"),
     (_episode(2, E_o_cm="12"),
-     "episode Track-mustard-v1 seed 0: metric 'E_o_cm' is not a finite number or null"),
+     "episode Track-mustard-v2 seed 0: metric 'E_o_cm' is not a finite number or null"),
     (lambda d: d["episodes"][0].update(seed=True),
      "episode record 0 is malformed (needs task_id, seed, metrics, error; error, "
      "terminated_reason, fingerprint, object_mesh text or null)"),

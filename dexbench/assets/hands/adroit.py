@@ -7,6 +7,13 @@ Actuation (*choice*, SPEC §2 and shared/README "measured facts"):
 - the 6 arm joints are virtual: their ranges are widened to cover every DexYCB-derived
   reference, and they are driven by stiff position servos (slides kp 5000 N/m, hinges kp
   1500 N·m/rad) with gravity compensation on the whole robot, so ``ctrl`` is the joint target;
+- the arm servos' forces are limited to ±300 N (slides, as DexBench's virtual mount) and
+  ±150 N·m (hinges: they pivot about the forearm base, 0.43 m behind the palm, so 300 N at the
+  palm is about 130 N·m). Unlimited, a random target jump of the full range (±3.2 rad) gave
+  torques of thousands of N·m that flung the hand at up to ~200 m/s and the object spinning fast
+  enough (≳ 100 rad/s) for MuJoCo's explicit Euler step of its gyroscopic term to diverge
+  ("Nan, Inf or huge value in QACC"). Replaying the built-in references stays under both limits
+  (peaks 80 N, 123 N·m);
 - the 24 hand joints are position servos with kp = 10 (stock Adroit: 1, too weak to hold the
   heavier YCB objects), force limit ±5;
 - WRJ1's upper limit is widened from 0.175 to 0.44 rad (the references reach 0.436).
@@ -59,6 +66,8 @@ ARM_RANGES = {
 }
 SLIDE_KP, HINGE_KP, FINGER_KP = 5000.0, 1500.0, 10.0
 FINGER_FORCE_LIMIT = 5.0
+#: Arm servo force limits (N on the slides, N·m on the hinges), *choice*: see the module doc.
+ARM_FORCE_LIMITS = {"slide": 300.0, "hinge": 150.0}
 
 #: The data's fingertip points lie 2 mm (fingers) / 3.5 mm (thumb) below the model's tip sites:
 #: both sit at z = 0.024 m in the distal body frame.
@@ -95,7 +104,9 @@ ADROIT = HandSpec(
         for j in JOINTS
     },
     joint_ranges=ARM_RANGES,
-    force_limits={j: FINGER_FORCE_LIMIT for j in JOINTS[6:]},
+    force_limits={**{j: ARM_FORCE_LIMITS["slide"] for j in ARM_SLIDES},
+                  **{j: ARM_FORCE_LIMITS["hinge"] for j in ARM_HINGES},
+                  **{j: FINGER_FORCE_LIMIT for j in JOINTS[6:]}},
     source="gymnasium-robotics adroit_hand/adroit_relocate.xml (stock scene removed)",
     keypoints=(Keypoint("palm", mano=(0,)),)
     + tuple(Keypoint(f"{f}distal", (0.0, 0.0, _TIP_Z), (m,))
