@@ -31,6 +31,7 @@ from dexbench.evaluation import (
 )
 from dexbench.evaluation.scheduler import plan_chunks
 from dexbench.evaluation.store import config_key
+from dexbench.registry import TASK_VERSION
 
 TASKS = ["DexBench/Relocate-mustard-v2", "DexBench/Relocate-banana-v2"]
 REPO = Path(dexbench.__file__).resolve().parent.parent  # the code under test, for subprocesses
@@ -111,7 +112,7 @@ def test_store_round_trip(tmp_path):
     assert raw.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     row = raw.execute("SELECT task_version, episode_index, metrics FROM episodes WHERE seed = 0")
     version, index, metrics = row.fetchone()
-    assert (version, index) == (1, 0) and json.loads(metrics)["E_o_cm"] is None  # strict JSON
+    assert (version, index) == (TASK_VERSION, 0) and json.loads(metrics)["E_o_cm"] is None  # strict JSON
 
 
 def test_store_unique_task_seed(tmp_path):
