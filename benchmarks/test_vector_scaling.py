@@ -6,6 +6,9 @@ settling is in the env's time, not the raw). A ratio below 1 means the batch run
 core could run its physics alone. Actions are uniform in ±0.3 (issue "Speed at scale"); episodes end and
 autoreset as in training.
 
+The report also runs the process-sharded env (``workers=2``: two worker processes, one physics
+thread each) beside the in-process one (``workers=1``, a 2-thread physics pool), for N = 8 and 16.
+
 Run: ``python -m pytest benchmarks/test_vector_scaling.py --benchmark-only -s`` (the report test
 prints the interleaved medians; nothing is asserted).
 """
@@ -71,7 +74,7 @@ def _run_single(env, actions: np.ndarray) -> tuple[float, float]:
 
 @pytest.mark.parametrize("num_envs", SIZES)
 def test_vector_step(benchmark, num_envs):
-    vec = gym.make_vec(TASK, num_envs=num_envs)
+    vec = gym.make_vec(TASK, num_envs=num_envs, workers=1)
     actions = _actions(vec.action_space.shape)
     vec.reset(seed=0)
     it = iter(np.concatenate([actions] * 20))
@@ -82,14 +85,16 @@ def test_vector_step(benchmark, num_envs):
 def test_vector_scaling_report():
     """Interleaved rounds (single env, then each N), median per configuration."""
     single = gym.make(TASK)
-    vecs = {n: gym.make_vec(TASK, num_envs=n) for n in SIZES}
-    times: dict[str, list[float]] = {"single": [], "raw": [], **{str(n): [] for n in SIZES}}
+    vecs = {f"make_vec N={n}": gym.make_vec(TASK, num_envs=n, workers=1) for n in SIZES}
+    vecs.update({f"make_vec N={n} workers=2": gym.make_vec(TASK, num_envs=n, workers=2, threads=1)
+                 for n in (8, 16)})
+    times: dict[str, list[float]] = {"single": [], "raw": [], **{name: [] for name in vecs}}
     for r in range(ROUNDS):
         one, raw = _run_single(single, _actions(single.action_space.shape, r))
         times["single"].append(one)
         times["raw"].append(raw)
-        for n, vec in vecs.items():
-            times[str(n)].append(_run_vector(vec, _actions(vec.action_space.shape, r)))
+        for name, vec in vecs.items():
+            times[name].append(_run_vector(vec, _actions(vec.action_space.shape, r)))
     raw = statistics.median(times["raw"])
     one = statistics.median(times["single"])
     print(f"\n{TASK}, {ROUNDS} interleaved rounds of {STEPS} steps, medians; raw physics "
@@ -97,9 +102,9 @@ def test_vector_scaling_report():
     print("| env | steps/s | × single env | per env step ÷ raw physics |")
     print("|---|---|---|---|")
     print(f"| single | {1 / one:.0f} | 1.00 | {one / raw:.2f} |")
-    for n in SIZES:
-        t = statistics.median(times[str(n)])
-        print(f"| make_vec N={n} | {1 / t:.0f} | {one / t:.2f} | {t / raw:.2f} |")
+    for name in vecs:
+        t = statistics.median(times[name])
+        print(f"| {name} | {1 / t:.0f} | {one / t:.2f} | {t / raw:.2f} |")
     single.close()
     for vec in vecs.values():
         vec.close()
@@ -116,7 +121,7 @@ def test_physics_routes_report():
     from dexbench.tasks.vector import PhysicsPool
 
     n_envs = 8
-    vec = gym.make_vec(TASK, num_envs=n_envs).unwrapped
+    vec = gym.make_vec(TASK, num_envs=n_envs, workers=1).unwrapped
     vec.reset(seed=0)
     envs = vec.envs
     m0, n = envs[0].model, envs[0].n_substeps

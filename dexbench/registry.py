@@ -18,7 +18,7 @@ from dexbench.task_id import DEXTEROUS_HANDS, NAMESPACE, TaskId
 #: The version of every task definition (the ids' ``-v<N>``); see docs/VERSIONING.md.
 TASK_VERSION = 2
 ENTRY_POINT = "dexbench.tasks.factory:make_env"
-VECTOR_ENTRY_POINT = "dexbench.tasks.vector:make_vector_env"
+VECTOR_ENTRY_POINT = "dexbench.tasks.make_vec:make_vector_env"
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ TASK = "DexBench/Relocate-mustard-v2"
 
 @pytest.fixture(scope="module")
 def vec():
-    v = gym.make_vec(TASK, num_envs=3)
+    v = gym.make_vec(TASK, num_envs=3, workers=1)
     yield v
     v.close()
 
@@ -154,3 +154,81 @@ def test_evaluate_in_batches_gives_the_same_records():
     assert records(batch=2) == records()
     with pytest.raises(ValueError, match="batch=0"):
         evaluate([TASK], "zero", 1, 0, batch=0)
+
+
+# ---------------------------------------------------------------- the process-sharded vector env
+def _assert_infos_equal(a: dict, b: dict, path: str = "info") -> None:
+    assert a.keys() == b.keys(), (path, sorted(set(a) ^ set(b)))
+    for key in a:
+        if isinstance(a[key], dict):
+            _assert_infos_equal(a[key], b[key], f"{path}.{key}")
+            continue
+        assert a[key].dtype == b[key].dtype, (path, key)
+        if a[key].dtype == object:
+            assert list(map(repr, a[key])) == list(map(repr, b[key])), (path, key)
+        else:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=f"{path}.{key}")
+
+
+@pytest.fixture(scope="module")
+def sharded():
+    v = gym.make_vec(TASK, num_envs=3, workers=2)
+    yield v
+    v.close()
+
+
+def test_the_sharded_env_is_the_in_process_env_bit_for_bit(sharded, vec):
+    """Two worker processes (shards of 2 and 1 envs) against one process: observations, rewards,
+    ends and every field of the batched info, through autoresets and a masked reset."""
+    from dexbench.tasks.sharded import ShardedVectorEnv
+
+    assert isinstance(sharded.unwrapped, ShardedVectorEnv) and len(sharded.unwrapped.shards) == 2
+    assert sharded.observation_space == vec.observation_space
+    rng = np.random.default_rng(3)
+    for env in (sharded, vec):
+        env.reset(seed=[5, 6, 7])
+    ends = 0
+    for k in range(70):
+        a = rng.uniform(-0.4, 0.4, vec.action_space.shape)
+        if k == 35:
+            opts = {"reset_mask": np.array([True, False, True])}
+            (o1, i1), (o2, i2) = (env.reset(seed=k, options=opts) for env in (sharded, vec))
+        else:
+            (o1, *r1, i1), (o2, *r2, i2) = sharded.step(a), vec.step(a)
+            for x, y in zip(r1, r2, strict=True):
+                np.testing.assert_array_equal(x, y)
+            ends += int((r1[1] | r1[2]).sum())
+        np.testing.assert_array_equal(o1, o2)
+        _assert_infos_equal(i1, i2)
+    assert ends, "no episode ended: the autoreset path went untested"
+
+
+def test_the_sharded_env_checks_actions_before_any_physics(sharded):
+    sharded.reset(seed=0)
+    bad = np.zeros(sharded.action_space.shape)
+    bad[2, 1] = np.inf
+    with pytest.raises(ActionError, match="NaN or inf at indices \\[1\\]"):
+        sharded.step(bad)
+    with pytest.raises(ValueError, match="one row per env"):
+        sharded.step(np.zeros((2, *sharded.single_action_space.shape)))
+    obs, *_ = sharded.step(np.zeros(sharded.action_space.shape))  # still usable
+    assert np.isfinite(obs).all()
+
+
+def test_a_worker_error_or_death_is_named_in_the_parent():
+    from dexbench.errors import DexBenchError
+
+    with pytest.raises(DexBenchError, match="reward"):
+        gym.make_vec(TASK, num_envs=2, workers=2, reward="no_such_reward")
+    v = gym.make_vec(TASK, num_envs=2, workers=2)
+    v.reset(seed=0)
+    v.unwrapped._procs[1].kill()
+    v.unwrapped._procs[1].join()
+    with pytest.raises(RuntimeError, match="worker 1 died.*workers=1"):
+        v.step(np.zeros(v.action_space.shape))
+    v.close()
+
+
+def test_workers_must_be_a_whole_number_or_auto():
+    with pytest.raises(ValueError, match="workers"):
+        gym.make_vec(TASK, num_envs=2, workers=0)

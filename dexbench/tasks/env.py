@@ -119,6 +119,29 @@ def _episode_start(mode: str, options: dict | None) -> str:
     return mode
 
 
+def checked_action(action, shape: tuple[int, ...], task_id: str) -> np.ndarray:
+    """``action`` as float64 clipped to [-1, 1]; `ActionError` naming the fix for a wrong dtype,
+    shape, NaN or inf (one copy: `DexEnv` and the process-sharded vector env check with it)."""
+    a = np.asarray(action)
+    if a.dtype.kind not in "fiu":  # bool, complex, strings, objects: not an action
+        raise ActionError(
+            f"{task_id}: action has dtype {a.dtype}, expected real numbers: pass a float "
+            "array in [-1, 1] (env.action_space.sample() shows the form)"
+        )
+    a = a.astype(np.float64, copy=False)
+    if a.shape != shape:
+        raise ActionError(
+            f"{task_id}: action has shape {a.shape}, expected {shape}: "
+            "pass one value per actuator (env.action_space.sample() shows the form)"
+        )
+    if not math.isfinite(float(a.sum())) and not np.isfinite(a).all():  # fast path first
+        raise ActionError(
+            f"{task_id}: action contains NaN or inf at indices "
+            f"{np.flatnonzero(~np.isfinite(a)).tolist()}: send finite values in [-1, 1]"
+        )
+    return np.minimum(np.maximum(a, -1.0), 1.0)
+
+
 class DexEnv(gym.Env):
     """A DexBench task as a Gymnasium environment (state observations).
 
@@ -577,7 +600,8 @@ class DexEnv(gym.Env):
         """Check ``action`` and set the controls of the next step (no physics yet)."""
         if self._done:
             raise RuntimeError(f"{self.task_id}: step() after the episode ended; call reset()")
-        self.data.ctrl[self.index.actuators] = self._control(self._checked_action(action), self._k)
+        self.data.ctrl[self.index.actuators] = self._control(
+            checked_action(action, self.action_space.shape, self.task_id), self._k)
         self._warnings_before = self.data.warning.number[BAD_STATE].tolist()
 
     def end_step(self):
@@ -602,28 +626,6 @@ class DexEnv(gym.Env):
         if terminated or truncated:
             self._end_episode(terminated, reason, extra)
         return self._observation(k), float(reward), terminated, truncated, self._info(ctx, extra)
-
-    def _checked_action(self, action) -> np.ndarray:
-        """The action as float64 in [-1, 1]; `ActionError` naming the fix for a wrong dtype,
-        shape, NaN or inf."""
-        a = np.asarray(action)
-        if a.dtype.kind not in "fiu":  # bool, complex, strings, objects: not an action
-            raise ActionError(
-                f"{self.task_id}: action has dtype {a.dtype}, expected real numbers: pass a float "
-                "array in [-1, 1] (env.action_space.sample() shows the form)"
-            )
-        a = a.astype(np.float64, copy=False)
-        if a.shape != self.action_space.shape:
-            raise ActionError(
-                f"{self.task_id}: action has shape {a.shape}, expected {self.action_space.shape}: "
-                "pass one value per actuator (env.action_space.sample() shows the form)"
-            )
-        if not math.isfinite(float(a.sum())) and not np.isfinite(a).all():  # fast path first
-            raise ActionError(
-                f"{self.task_id}: action contains NaN or inf at indices "
-                f"{np.flatnonzero(~np.isfinite(a)).tolist()}: send finite values in [-1, 1]"
-            )
-        return np.minimum(np.maximum(a, -1.0), 1.0)
 
     def _control(self, a: np.ndarray, k: int) -> np.ndarray:
         """Actuator controls for a normalised action at step ``k`` (absolute: the control range;

@@ -172,8 +172,3 @@ class DexVectorEnv(VectorEnv):
             raise ValueError(f"{len(seeds)} seeds for {self.num_envs} envs: pass one per env, an "
                              "int (env i gets seed + i) or None")
         return seeds
-
-
-def make_vector_env(task_id: str, num_envs: int = 1, **kwargs: Any) -> DexVectorEnv:
-    """``gymnasium.make_vec`` entry point (``vector_entry_point`` of every DexBench id)."""
-    return DexVectorEnv(task_id, num_envs, **kwargs)
