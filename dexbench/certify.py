@@ -51,6 +51,35 @@ FORMAT_VERSION = 1
 #: Families whose certified episodes become references (the others' tasks build their reference
 #: from a built-in one, so a certificate there is a feasibility record only).
 REFERENCE_FAMILIES = ("Relocate", "Track")
+#: Wall-time budget (s) of one task's certification, restarts included (issue "Every suite task
+#: provably solvable": 3 min per (task, start seed) on 2 cores). No attempt starts after it.
+BUDGET_S = 180.0
+#: The oracle's tuning split of the DexYCB-derived references (docs/CERTIFY.md): its settings
+#: are chosen on subjects 01–03 only; 04–08 are held out and never tuned on. Independent of the
+#: suites' seen/unseen splits.
+TUNING_SUBJECTS = (1, 2, 3)
+HELD_OUT_SUBJECTS = (4, 5, 6, 7, 8)
+
+
+def oracle_split_tasks(split: str) -> list[str]:
+    """The DexYCB-derived Relocate task ids on Adroit in the oracle's ``"tuning"`` or
+    ``"held_out"`` split: those of the ``dexycb-relocate`` suite (references that rise 10 cm and
+    rest when released), in its order."""
+    from dexbench.errors import DexBenchError
+    from dexbench.registry import list_tasks
+    from dexbench.suites import load_suite
+
+    subjects = {"tuning": TUNING_SUBJECTS, "held_out": HELD_OUT_SUBJECTS}.get(split)
+    if subjects is None:
+        raise DexBenchError(f"oracle split {split!r}: choose 'tuning' (subjects 01–03) or "
+                            "'held_out' (04–08)")
+    suite = load_suite("dexycb-relocate").tasks
+    subject = {e.id: e.subject for e in list_tasks(family="Relocate", source="dexycb", hand="adroit")}
+    tasks = [t for t in suite if subject.get(t) in subjects]
+    if not tasks:
+        raise DexBenchError(f"no DexYCB-derived Relocate task in the oracle's {split} split: "
+                            "set DEXBENCH_DATA to the folder that holds dexycb_vividex/")
+    return tasks
 
 
 def certified_dir() -> Path:
@@ -128,11 +157,13 @@ def _certified_reference(env: Any, trajectory: dict[str, Any], meta: dict[str, A
 
 def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | None = None,
                  save: bool = True, index: bool = True,
-                 env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+                 env_kwargs: dict[str, Any] | None = None,
+                 budget_s: float | None = BUDGET_S) -> dict[str, Any]:
     """Certify one task (see the module docstring). Never raises for a task's own failure: the
     certificate then has ``certified: False`` and ``error``. ``save`` writes the certified
     reference; ``index`` also rewrites the folder's index (one writer at a time). ``env_kwargs``
-    go to ``gym.make`` (e.g. ``{"start": "nominal"}``)."""
+    go to ``gym.make`` (e.g. ``{"start": "nominal"}``). No attempt starts once ``budget_s``
+    seconds have passed (None: no budget); ``over_budget`` says whether the task took longer."""
     import gymnasium as gym
 
     import dexbench.registry  # noqa: F401 - registers the ids
@@ -148,6 +179,8 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
         cert["fingerprint"] = env.fingerprint
         best = None
         for a in range(attempts):
+            if a and budget_s is not None and time.perf_counter() - t0 >= budget_s:
+                break
             seed = settings.seed + a
             policy = OraclePolicy(settings, seed=seed)
             record, trajectory = _episode(env, policy, seed=0)
@@ -177,6 +210,8 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
     except Exception as exc:  # noqa: BLE001 - a broken task is a failed certificate, not a crash
         cert["error"] = f"{type(exc).__name__}: {exc}"
     cert["wall_time_s"] = time.perf_counter() - t0
+    cert["env_kwargs"] = dict(env_kwargs or {})
+    cert["over_budget"] = budget_s is not None and cert["wall_time_s"] > budget_s
     return cert
 
 
@@ -215,15 +250,18 @@ def read_log(path: Path) -> dict[str, dict[str, Any]]:
 
 
 def _worker(args: tuple) -> dict[str, Any]:
-    task_id, attempts, settings = args
-    return certify_task(task_id, attempts, OracleSettings(**settings), index=False)
+    task_id, attempts, settings, env_kwargs, budget_s = args
+    return certify_task(task_id, attempts, OracleSettings(**settings), index=False,
+                        env_kwargs=env_kwargs, budget_s=budget_s)
 
 
 def certify(task_ids: Sequence[str], out: Path, attempts: int = 3,
             settings: OracleSettings | None = None, workers: int = 1, resume: bool = True,
             progress: Callable[[dict[str, Any]], None] | None = None,
-            retry_failed: bool = False) -> dict[str, dict[str, Any]]:
-    """Certify ``task_ids``, appending each certificate to ``out/certificates.jsonl`` as it ends.
+            retry_failed: bool = False, env_kwargs: dict[str, Any] | None = None,
+            budget_s: float | None = BUDGET_S) -> dict[str, dict[str, Any]]:
+    """Certify ``task_ids``, appending each certificate to ``out/certificates.jsonl`` as it ends
+    (``env_kwargs`` and ``budget_s`` as in `certify_task`).
 
     With ``resume`` the tasks already in the log are skipped (``retry_failed``: but the ones not
     certified run again, e.g. with more ``attempts``); otherwise the log starts afresh.
@@ -253,7 +291,7 @@ def certify(task_ids: Sequence[str], out: Path, attempts: int = 3,
         if progress is not None:
             progress(_as_record(cert))
 
-    jobs = [(t, attempts, settings.to_dict()) for t in todo]
+    jobs = [(t, attempts, settings.to_dict(), dict(env_kwargs or {}), budget_s) for t in todo]
     if workers <= 1:
         for job in jobs:
             finished(_worker(job))

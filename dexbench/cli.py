@@ -144,7 +144,14 @@ def _add_certify(sub: Any) -> None:
     certw = cert.add_mutually_exclusive_group(required=True)
     certw.add_argument("--suite", metavar="NAME", help="every task of a suite")
     certw.add_argument("--tasks", nargs="+", metavar="ID", help="task ids")
+    certw.add_argument("--oracle-split", choices=("tuning", "held_out"), default=None,
+                       help="every DexYCB-derived Relocate task on Adroit of the oracle's tuning "
+                            "(subjects 01-03) or held-out (04-08) split (docs/CERTIFY.md)")
     cert.add_argument("--split", metavar="S", default=None, help="a split of the suite")
+    cert.add_argument("--nominal", action="store_true",
+                      help="from the reference's nominal start (default: the suite's seed-0 start)")
+    cert.add_argument("--budget", type=float, default=None, metavar="S",
+                      help="no new attempt after S seconds of a task (default 180)")
     cert.add_argument("--attempts", type=_positive_int, default=3,
                       help="oracle runs (seeds) per task until one succeeds (default 3)")
     cert.add_argument("--workers", type=_positive_int, default=1, metavar="N",
@@ -351,6 +358,10 @@ def _cmd_certify(args: argparse.Namespace) -> int:
         if args.json and (args.split or suite.episodes != 1 or suite.seed != 0):
             raise DexBenchError(f"--json: suite {suite.name} (or a split) is not one seed-0 episode "
                                 "per task; run `dexbench evaluate --policy oracle` instead")
+    elif args.oracle_split:
+        from dexbench.certify import oracle_split_tasks
+
+        task_ids, name = oracle_split_tasks(args.oracle_split), f"dexycb-{args.oracle_split}"
     else:
         task_ids, name = list(args.tasks), "tasks"
     settings = OracleSettings()
@@ -359,9 +370,13 @@ def _cmd_certify(args: argparse.Namespace) -> int:
     if args.horizon:
         settings = replace(settings, horizon=args.horizon)
     out = args.out or paths.cache_dir() / "certify" / name
+    from dexbench.certify import BUDGET_S
+
     certs = certify(task_ids, out, attempts=args.attempts, settings=settings, workers=args.workers,
                     resume=not args.fresh, progress=ConsoleProgress(),
-                    retry_failed=args.retry_failed)
+                    retry_failed=args.retry_failed,
+                    env_kwargs={"start": "nominal"} if args.nominal else None,
+                    budget_s=BUDGET_S if args.budget is None else args.budget)
     ok = sum(c["certified"] for c in certs.values())
     print(f"certified {ok} of {len(certs)} tasks; log: {out / 'certificates.jsonl'}")
     if args.publish:

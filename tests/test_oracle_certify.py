@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from dexbench import certify as cert_mod
+from dexbench.errors import DexBenchError
 from dexbench.evaluation.episode import run_episode, task_info
 from dexbench.policies.baselines import ReplayPolicy
 from dexbench.policies.oracle import OraclePolicy, OracleSettings, _to_frame
@@ -146,7 +147,7 @@ def test_certified_reference_replays_bit_for_bit(certified_home):
 def test_certify_resumes_without_redoing(tmp_path, monkeypatch):
     calls = []
 
-    def fake(task_id, attempts=3, settings=None, save=True, index=True):
+    def fake(task_id, attempts=3, settings=None, save=True, index=True, **kw):
         calls.append(task_id)
         if task_id.endswith("stop-v2"):
             raise KeyboardInterrupt  # the run is killed here
@@ -214,7 +215,7 @@ def test_certify_first_attempt_is_the_oracle_evaluation(certified_home, tmp_path
 def test_retry_failed_reruns_only_the_uncertified(tmp_path, monkeypatch):
     calls = []
 
-    def fake(task_id, attempts=3, settings=None, save=True, index=True):
+    def fake(task_id, attempts=3, settings=None, save=True, index=True, **kw):
         calls.append((task_id, attempts))
         return {"task_id": task_id, "certified": attempts > 1 or task_id.endswith("a-v2"),
                 "attempts": [{}] * attempts, "metrics": {}, "wall_time_s": 1.0, "error": None}
@@ -279,3 +280,37 @@ def test_killed_certification_resumes_without_redoing(tmp_path):
     assert len(lines) == len(ids)  # nothing certified twice
     for tid in first:
         assert final[tid]["wall_time_s"] == first[tid]["wall_time_s"]
+
+
+def test_no_attempt_starts_after_the_budget(monkeypatch):
+    """Attempts stop once the budget is spent; the certificate says it ran over."""
+    seen = []
+
+    def failing_episode(env, policy, seed):
+        seen.append(policy)
+        return {"metrics": {"success": 0.0, "E_o_cm": 5.0}, "wall_time_s": 0.0, "steps": 1,
+                "terminated_reason": "horizon"}, {}
+
+    monkeypatch.setattr(cert_mod, "_episode", failing_episode)
+    cert = cert_mod.certify_task(TASK, attempts=3, save=False, budget_s=0.0,
+                                 env_kwargs={"start": "nominal"})
+    assert len(seen) == len(cert["attempts"]) == 1 and cert["over_budget"] is True
+    assert cert["env_kwargs"] == {"start": "nominal"} and cert["certified"] is False
+    cert = cert_mod.certify_task(TASK, attempts=3, save=False, budget_s=None)
+    assert len(cert["attempts"]) == 3 and cert["over_budget"] is False
+
+
+def test_the_oracle_split_is_subjects_01_03_for_tuning_and_04_08_held_out():
+    from dexbench.paths import data_root
+    from dexbench.registry import list_tasks
+    from dexbench.suites import load_suite
+
+    if data_root() is None:
+        pytest.skip("needs the DexYCB-derived references: set DEXBENCH_DATA")
+    tuning, held = cert_mod.oracle_split_tasks("tuning"), cert_mod.oracle_split_tasks("held_out")
+    subject = {e.id: e.subject for e in list_tasks(family="Relocate", source="dexycb")}
+    assert {subject[t] for t in tuning} == {1, 2, 3}
+    assert {subject[t] for t in held} == {4, 5, 6, 7, 8}
+    assert sorted(tuning + held) == sorted(load_suite("dexycb-relocate").tasks)
+    with pytest.raises(DexBenchError, match="tuning.*held_out"):
+        cert_mod.oracle_split_tasks("seen")
