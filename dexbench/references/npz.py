@@ -2,7 +2,8 @@
 
 Strings are numpy unicode arrays, ``meta`` a JSON string, the per-hand robot arrays
 ``robot_qpos/<hand>``, ``robot_keypoints/<hand>`` and optionally ``robot_ctrl/<hand>``; optional
-contacts ``contacts_frame``, ``contacts_object``, ``contacts_point`` and ``contacts_normal``, and an
+``object_joints/<joint>`` (an articulated object's joint trajectories, only when there are any);
+optional contacts ``contacts_frame``, ``contacts_object``, ``contacts_point`` and ``contacts_normal``, and an
 optional strictly increasing ``times`` array. `to_arrays` / `save` write it (``Reference.save``),
 `from_arrays` / `load` read and validate it (``Reference.load``): a key of the wrong kind is a
 one-line `ReferenceFormatError` naming the file and the key.
@@ -32,6 +33,7 @@ REQUIRED_KEYS = (
     "meta",
 )
 _PER_HAND = ("robot_qpos", "robot_keypoints", "robot_ctrl")
+_PER_NAME = (*_PER_HAND, "object_joints")  # the ``<kind>/<name>`` keys
 
 
 # ---------------------------------------------------------------------- write
@@ -49,7 +51,7 @@ def to_arrays(ref: Any) -> dict[str, np.ndarray]:
         "pregrasp_step": np.asarray(int(ref.pregrasp_step), dtype=np.int64),
         "meta": np.asarray(json.dumps(ref.meta, sort_keys=True)),
     }
-    for kind in _PER_HAND:
+    for kind in _PER_NAME:
         for hand, a in getattr(ref, kind).items():
             arrays[f"{kind}/{hand}"] = a
     if ref.contacts is not None:
@@ -137,8 +139,9 @@ def _meta(arrays: _Arrays) -> dict[str, Any]:
 
 
 def _per_hand(arrays: _Arrays) -> dict[str, dict[str, np.ndarray]]:
-    """``{"robot_qpos": {hand: array}, ...}`` from the ``<kind>/<hand>`` keys, in file order."""
-    out: dict[str, dict[str, np.ndarray]] = {kind: {} for kind in _PER_HAND}
+    """``{"robot_qpos": {hand: array}, ..., "object_joints": {joint: array}}`` from the
+    ``<kind>/<name>`` keys, in file order."""
+    out: dict[str, dict[str, np.ndarray]] = {kind: {} for kind in _PER_NAME}
     for key in arrays.data:
         prefix, _, hand = key.partition("/")
         if prefix in out and hand:
@@ -176,6 +179,7 @@ def from_arrays(cls: type, data: dict[str, np.ndarray], source: str = "<memory>"
         robot_qpos=hands["robot_qpos"],
         robot_keypoints=hands["robot_keypoints"],
         robot_ctrl=hands["robot_ctrl"],
+        object_joints=hands["object_joints"],
         pregrasp_step=int(arrays.scalar("pregrasp_step", "iu")),
         meta=meta,
         format_version=int(arrays.scalar("format_version", "iu")),

@@ -8,9 +8,10 @@ units, or corrupt).
 
 On disk a reference is one ``.npz`` written without pickle (`dexbench.references.npz`): strings
 as numpy unicode arrays, ``meta`` as a JSON string, per-hand robot arrays as ``robot_qpos/<hand>``,
-``robot_keypoints/<hand>`` and optionally ``robot_ctrl/<hand>``; optional contacts as
-``contacts_frame``, ``contacts_object``, ``contacts_point`` and ``contacts_normal``, an optional
-strictly increasing ``times`` array.
+``robot_keypoints/<hand>`` and optionally ``robot_ctrl/<hand>``; optional joint trajectories of an
+articulated object as ``object_joints/<joint>``; optional contacts as ``contacts_frame``,
+``contacts_object``, ``contacts_point`` and ``contacts_normal``, an optional strictly increasing
+``times`` array.
 """
 
 from __future__ import annotations
@@ -77,6 +78,10 @@ class Reference:
     format_version: int = FORMAT_VERSION
     contacts: dict[str, np.ndarray] | None = None
     frame_times: np.ndarray | None = None
+    #: optional (T,) joint positions (rad for hinges, m for slides) of object 0's own joints, by the
+    #: joint's name in the object's MJCF (an articulated object: TCDM's door, ``door_hinge`` and
+    #: ``latch``); empty for free rigid objects, and then not written (their files are unchanged).
+    object_joints: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if isinstance(self.object_ids, str):
@@ -98,6 +103,8 @@ class Reference:
                                 for k, v in self.robot_keypoints.items()}
         self.robot_ctrl = {str(k): np.asarray(v, dtype=np.float64)
                            for k, v in self.robot_ctrl.items()}
+        self.object_joints = {str(k): np.asarray(v, dtype=np.float64)
+                              for k, v in self.object_joints.items()}
         self.meta = dict(self.meta)
         if self.contacts is not None:
             self.contacts = {str(k): np.asarray(v) for k, v in self.contacts.items()}
@@ -157,6 +164,7 @@ class Reference:
             robot_qpos={k: v.copy() for k, v in self.robot_qpos.items()},
             robot_keypoints={k: v.copy() for k, v in self.robot_keypoints.items()},
             robot_ctrl={k: v.copy() for k, v in self.robot_ctrl.items()},
+            object_joints={k: v.copy() for k, v in self.object_joints.items()},
             meta=json.loads(json.dumps(self.meta)),
             contacts=None if self.contacts is None
             else {k: v.copy() for k, v in self.contacts.items()},
@@ -195,6 +203,7 @@ class Reference:
         out.robot_qpos = {k: v[a:b] for k, v in out.robot_qpos.items()}
         out.robot_keypoints = {k: v[a:b] for k, v in out.robot_keypoints.items()}
         out.robot_ctrl = {k: v[a:b] for k, v in out.robot_ctrl.items()}
+        out.object_joints = {k: v[a:b] for k, v in out.object_joints.items()}
         out.pregrasp_step = int(min(max(int(self.pregrasp_step) - a, 0), b - a - 1))
         if out.frame_times is not None:
             out.frame_times = out.frame_times[a:b]
@@ -234,6 +243,7 @@ class Reference:
             and same_dict(self.robot_qpos, other.robot_qpos)
             and same_dict(self.robot_keypoints, other.robot_keypoints)
             and same_dict(self.robot_ctrl, other.robot_ctrl)
+            and same_dict(self.object_joints, other.object_joints)
             and int(self.pregrasp_step) == int(other.pregrasp_step)
             and self.meta == other.meta
             and int(self.format_version) == int(other.format_version)
@@ -282,8 +292,8 @@ def _lerp(arr: np.ndarray, i: np.ndarray, w: np.ndarray) -> np.ndarray:
 def resample(ref: Reference, fps_out: float) -> Reference:
     """Resample to ``fps_out`` Hz over the same time span [t_0, t_last].
 
-    Linear for positions, keypoints and qpos; slerp (scipy) for quaternions. Output frame j is at
-    t_0 + j / fps_out. ``pregrasp_step`` maps by time to the last output frame at or before it;
+    Linear for positions, keypoints, qpos and object joints; slerp (scipy) for quaternions. Output
+    frame j is at t_0 + j / fps_out. ``pregrasp_step`` maps by time to the last output frame at or before it;
     contact frames map to the nearest output frame. ``frame_times`` is dropped (uniform output).
     """
     from scipy.spatial.transform import Rotation, Slerp
@@ -309,6 +319,7 @@ def resample(ref: Reference, fps_out: float) -> Reference:
     out.robot_qpos = {k: _lerp(v, i, w) for k, v in ref.robot_qpos.items()}
     out.robot_keypoints = {k: _lerp(v, i, w) for k, v in ref.robot_keypoints.items()}
     out.robot_ctrl = {}  # controls belong to their own physics steps: they do not resample
+    out.object_joints = {k: _lerp(v, i, w) for k, v in ref.object_joints.items()}
     quats = np.empty((n_out, ref.K, 4))
     t_clip = np.clip(t_out, t_in[0], t_in[-1])
     for k in range(ref.K):

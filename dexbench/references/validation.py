@@ -2,8 +2,8 @@
 ``Reference.validate`` and ``Reference.load`` run), and the format constants they check.
 
 Each failure is one line, ``<source>: <field> <problem>; <fix>``. The checks run in a fixed order
-(format and rate, objects, human hands, robot hands, pre-grasp step, meta, times, contacts), so a
-reference with several problems always reports the same first one.
+(format and rate, objects, human hands, robot hands, object joints, pre-grasp step, meta, times,
+contacts), so a reference with several problems always reports the same first one.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ MAX_COORD_M = 10.0
 N_HUMAN_KEYPOINTS = 21
 CONTACT_KEYS = ("frame", "object", "point", "normal")
 _HAND_NAME = re.compile(r"^[A-Za-z0-9_]+$")
+_JOINT_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 #: The per-hand robot arrays: field, expected shape (text) and the fix for a wrong shape.
 _PER_HAND = (
     ("robot_qpos", "(T, nq)",
@@ -44,6 +45,7 @@ def validate(ref: Any, source: str = "<memory>") -> Any:
     T, K = _check_objects(ref, fail)
     _check_human_hands(ref, T, fail)
     _check_robot_hands(ref, T, fail)
+    _check_object_joints(ref, T, fail)
     _check_pregrasp_and_meta(ref, T, fail)
     if ref.frame_times is not None:
         _check_times(ref.frame_times, T, fail)
@@ -153,6 +155,19 @@ def _check_hand_values(kind: str, fld: str, a: np.ndarray, fail: Fail) -> None:
         _check_bound(fld, a, fail)
     elif not np.isfinite(a).all():
         fail(fld, "has NaN/inf", "re-certify the reference or drop this hand's entry")
+
+
+def _check_object_joints(ref: Any, T: int, fail: Fail) -> None:
+    """``object_joints``: joint names of the MJCF kind, one finite value per frame."""
+    for name, a in ref.object_joints.items():
+        fld = f"object_joints/{name}"
+        if not name or not _JOINT_NAME.match(name):
+            fail(fld, "has a joint name outside [A-Za-z0-9_.-]", "use the joint's MJCF name")
+        if a.shape != (T,):
+            fail(fld, f"has shape {a.shape}, expected (T,) = ({T},)", "store one value per frame")
+        if not np.isfinite(a).all():
+            fail(fld, f"has NaN/inf (first at frame {int(np.argwhere(~np.isfinite(a))[0][0])})",
+                 "re-import the reference")
 
 
 def _check_pregrasp_and_meta(ref: Any, T: int, fail: Fail) -> None:
