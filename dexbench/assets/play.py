@@ -61,6 +61,8 @@ def lift_out_of_table(model: mujoco.MjModel, data: mujoco.MjData, index) -> None
     m, d = model, data
     mujoco.mj_kinematics(m, d)
     for k, body in enumerate(index.object_body):
+        if index.object_qpos[k] < 0:  # articulated: fixed at its base, nothing to raise
+            continue
         lowest = np.inf
         for g in range(m.body_geomadr[body], m.body_geomadr[body] + m.body_geomnum[body]):
             if m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0:

@@ -29,9 +29,9 @@ class SceneIndex:
 
     robot_qpos: np.ndarray  # (nq_hand,) qpos addresses in HandSpec.joints order
     robot_dof: np.ndarray  # (nq_hand,) dof addresses
-    object_qpos: list[int]  # per object: qpos address of its free joint (7 values)
-    object_dof: list[int]  # per object: dof address of its free joint (6 values)
-    object_body: np.ndarray  # (K,) body ids
+    object_qpos: list[int]  # per object: qpos address of its free joint (7 values); -1: articulated
+    object_dof: list[int]  # per object: dof address of its free joint (6 values); -1: articulated
+    object_body: np.ndarray  # (K,) body ids (an articulated object's: its tracked body)
     actuators: np.ndarray  # (nu,) actuator ids in action order: DexBench servos, then the model's
     keypoint_site: np.ndarray  # (M,) site ids: palm/wrist, then the fingertips the hand has
     aux_site: np.ndarray  # (A,) site ids of the auxiliary (retargeting-only) keypoints
@@ -43,6 +43,9 @@ class SceneIndex:
 
 def _add_object(spec: mujoco.MjSpec, k: int, asset) -> None:
     name = f"object{k}"
+    if getattr(asset, "articulated", False):  # its own MJCF, names prefixed "object<k>/"
+        asset.attach(spec, prefix=f"{name}/")
+        return
     body = spec.worldbody.add_body(name=name, pos=[0.0, 0.3 * k, asset.rest_height])
     body.add_freejoint(name=f"{name}_free")
     # Inertia of the collision pieces (uniform density), computed once when the asset was built.
@@ -183,31 +186,46 @@ def scene_spec(hand: HandSpec, objects: Sequence,
     return spec
 
 
+def _object_bodies(model: mujoco.MjModel, n_objects: int) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Per object its pose body, per body the object it belongs to (-1: none), and per object
+    its free joint (-1: an articulated object, whose bodies are ``object<k>/...``, its pose body
+    ``object<k>/object``)."""
+    names = [model.body(b).name for b in range(model.nbody)]
+    owner = np.full(model.nbody, -1, dtype=np.int64)
+    pose, free = [], []
+    for k in range(n_objects):
+        name = f"object{k}"
+        if name in names:  # a free rigid object
+            pose.append(names.index(name))
+            free.append(int(model.joint(f"{name}_free").id))
+            owner[pose[-1]] = k
+            continue
+        pose.append(model.body(f"{name}/object").id)
+        free.append(-1)
+        owner[[b for b, n in enumerate(names) if n.startswith(f"{name}/")]] = k
+    return np.array(pose, dtype=int), owner, free
+
+
 def scene_index(model: mujoco.MjModel, hand: HandSpec, n_objects: int) -> SceneIndex:
     jid = [model.joint(j).id for j in hand.joints]
     servos = [model.actuator(f"A_{j}").id for j in hand.servos]
     n_kp = len(hand.keypoints)
     geom_link = np.full(model.ngeom, -1, dtype=np.int64)
     geom_object = np.full(model.ngeom, -1, dtype=np.int64)
-    object_body = np.array([model.body(f"object{k}").id for k in range(n_objects)], dtype=int)
+    object_body, owner, free = _object_bodies(model, n_objects)
     for g in range(model.ngeom):
         if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
             continue
         body = model.geom_bodyid[g]
         geom_link[g] = hand.link_group(model.body(body).name)
-        hits = np.nonzero(object_body == body)[0]
-        if hits.size:
-            geom_object[g] = hits[0]
+        if owner[body] >= 0:
+            geom_object[g] = owner[body]
     return SceneIndex(
         robot_qpos=model.jnt_qposadr[jid].copy(),
         robot_dof=model.jnt_dofadr[jid].copy(),
         actuators=np.array(servos + [a for a in range(model.nu) if a not in servos], dtype=int),
-        object_qpos=[
-            int(model.jnt_qposadr[model.joint(f"object{k}_free").id]) for k in range(n_objects)
-        ],
-        object_dof=[
-            int(model.jnt_dofadr[model.joint(f"object{k}_free").id]) for k in range(n_objects)
-        ],
+        object_qpos=[int(model.jnt_qposadr[j]) if j >= 0 else -1 for j in free],
+        object_dof=[int(model.jnt_dofadr[j]) if j >= 0 else -1 for j in free],
         object_body=object_body,
         keypoint_site=np.array([model.site(f"dexbench_kp{i}").id for i in range(n_kp)], dtype=int),
         aux_site=np.array([model.site(f"dexbench_kp{n_kp + i}").id

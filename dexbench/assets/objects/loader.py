@@ -97,8 +97,11 @@ def load_object(
     (the scan when present and ``prefer_real``, else procedural). ``data_root="auto"`` uses
     :func:`dexbench.paths.data_root`; ``None`` means no data. Results are cached on disk and in
     process. GRAB objects (``grab/<name>``, ``grab_<name>``) always load the GRAB mesh
-    (:func:`dexbench.assets.objects.grab.load_grab_object`, from ``<data_root>/tcdm_grab``).
+    (:func:`dexbench.assets.objects.grab.load_grab_object`, from ``<data_root>/tcdm_grab``), and
+    TCDM's articulated objects (``tcdm/<name>``, ``tcdm_<name>``: the door) their own MJCF
+    (:func:`dexbench.assets.objects.articulated.load_articulated`, an ``ArticulatedAsset``).
     """
+    from dexbench.assets.objects.articulated import load_articulated, parse_tcdm_name
     from dexbench.assets.objects.grab import load_grab_object, parse_grab_name
 
     if mesh not in MESH_KINDS:
@@ -106,6 +109,9 @@ def load_object(
     grab = parse_grab_name(name)
     if grab is not None:  # a GRAB object has one mesh, whatever kind is asked for
         return load_grab_object(grab, data_root)
+    tcdm = parse_tcdm_name(name)
+    if tcdm is not None:  # so has a TCDM model: its MJCF
+        return load_articulated(tcdm, data_root)  # type: ignore[return-value]
     if mesh == "grab":
         raise AssetError(f"object {name!r} is not a GRAB object: object_mesh='grab' is for "
                          "grab/<name> objects; use procedural or ycb")
