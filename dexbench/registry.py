@@ -21,9 +21,16 @@ ENTRY_POINT = "dexbench.tasks.factory:make_env"
 VECTOR_ENTRY_POINT = "dexbench.tasks.vector:make_vector_env"
 
 
+#: Reference sources whose object is articulated (fixed base, moved by its own joints: TCDM's
+#: door), which only an ``articulated`` family simulates.
+ARTICULATED_SOURCES = ("tcdm_articulated",)  # = dexbench.references.library.TCDM_ARTICULATED
+
+
 @dataclass(frozen=True)
 class FamilyRule:
-    """Where a family applies: object short names, reference sources and hands (None = any)."""
+    """Where a family applies: object short names, reference sources and hands (None = any);
+    ``articulated``: the family is for articulated-object references (`ARTICULATED_SOURCES`) and
+    only those, every other family for free objects only."""
 
     objects: tuple[str, ...] | None = None
     sources: tuple[str, ...] | None = None
@@ -31,10 +38,12 @@ class FamilyRule:
     #: the family makes its own references with these names from each object's canonical
     #: built-in one (instead of using every reference as is)
     synthetic: tuple[str, ...] = ()
+    articulated: bool = False
 
     def allows(self, obj: str, source: str, hand: str) -> bool:
         return ((self.objects is None or obj in self.objects)
-                and (self.sources is None or source in self.sources) and hand in self.hands)
+                and (self.sources is None or source in self.sources) and hand in self.hands
+                and (source in ARTICULATED_SOURCES) == self.articulated)
 
 
 #: Containers that can be poured from (SPEC §4 Pour).
@@ -131,4 +140,4 @@ def list_tasks(family: str | None = None, obj: str | None = None, source: str | 
 
 
 __all__ = ["NAMESPACE", "register_all", "iter_tasks", "list_tasks", "TaskEntry", "RULES",
-           "FamilyRule", "needs_menagerie", "PIP_HANDS"]
+           "FamilyRule", "needs_menagerie", "PIP_HANDS", "ARTICULATED_SOURCES"]

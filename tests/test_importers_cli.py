@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -74,5 +76,8 @@ def test_tcdm_import_with_shared_data(data_root, tmp_path, capsys):
     out = tmp_path / "tcdm"
     assert main(["data", "import", "tcdm", str(data_root / "tcdm_grab"), "--out", str(out)]) == 0
     text = capsys.readouterr()
-    assert "imported 35 references" in text.out and "door" in text.err  # articulated: skipped
-    assert len(list(out.glob("*.npz"))) == 35 and (out / "index.json").is_file()
+    assert "imported 36 references" in text.out and "(0 failed)" in text.out
+    assert len(list(out.glob("*.npz"))) == 36 and (out / "index.json").is_file()
+    rows = json.loads((out / "index.json").read_text())["references"]
+    door = next(r for r in rows if r["file"] == "door_open.npz")  # the articulated door
+    assert (door["object"], door["name"], door["source"]) == ("tcdm_door", "open", "tcdm_articulated")

@@ -379,7 +379,7 @@ def test_shared_all_import(data_root: Path) -> None:
         assert ref.meta["hand_reference"] == "pregrasp_only"
         assert 0 <= ref.pregrasp_step < ref.T // 4
         if e.articulated:
-            assert ref.meta["articulated"] and e.object_id == "tcdm/door_handle"
+            assert ref.meta["articulated"] and e.object_id == "tcdm/door"
             with pytest.raises(AssetError):
                 load_grab_object("door", root)
             continue
@@ -461,3 +461,230 @@ def test_the_articulated_door_compiles_and_steps_with_the_adroit(data_root):
     assert np.linalg.norm(handle - ref.object_pos[0, 0]) < 0.02
     mujoco.mj_step(model, data, nstep=20)
     assert np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()
+
+
+# ---------------------------------------------------------------------- object joint layouts
+POSE_JOINTS = "".join(
+    f'<joint name="OBJ{n}" type="{"slide" if n[0] == "T" else "hinge"}" axis="{a}" class="freejoint"/>'
+    for n, a in (("Tx", "1 0 0"), ("Ty", "0 1 0"), ("Tz", "0 0 1"), ("Rx", "1 0 0"), ("Ry", "0 1 0"),
+                 ("Rz", "0 0 1")))
+LID = ('<body name="lid" pos="0 0 0.005"><joint name="lid_hinge" axis="1 0 0" range="0 1.5"/>'
+       '<geom type="box" size=".02 .01 .001"/></body>')
+
+
+def _box_mjcf(root: Path, extra: str = "") -> Path:
+    """TCDM's object_mjcf/box.xml for the tiny box: the six pose dofs (and ``extra`` bodies)."""
+    folder = root / "tcdm_grab" / "object_mjcf"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "box.xml"
+    path.write_text('<mujoco><asset><mesh name="c0" file="../meshes/objects/box/contact0.stl"/></asset>'
+                    f'<worldbody><body name="object">{POSE_JOINTS}'
+                    f'<geom class="object_contact" mesh="c0"/>{extra}</body></worldbody></mujoco>')
+    return path
+
+
+def _s0_extra(value: float) -> dict:
+    """``_s0()`` with one more object value (a seventh object joint): 37 numbers."""
+    s0 = _s0()
+    for key in ("initialized", "motion_planned"):
+        s0[key]["position"] = np.append(s0[key]["position"], value)
+        s0[key]["velocity"] = np.append(s0[key]["velocity"], 0.0)
+    return s0
+
+
+def test_the_joint_layout_is_read_from_the_object_mjcf(tmp_path: Path) -> None:
+    from dexbench.assets.objects.articulated import STANDARD_LAYOUT, joint_layout, mjcf_joints
+
+    root = make_grab_root(tmp_path)
+    assert joint_layout("box", root) is STANDARD_LAYOUT and STANDARD_LAYOUT.nq == 6
+    layout = mjcf_joints(_box_mjcf(root, LID))
+    assert [j.name for j in layout.joints][6:] == ["lid_hinge"] and layout.nq == 7
+    assert layout.pose == tuple(range(6)) and not layout.articulated and not layout.standard
+    assert [j.name for j in layout.extra] == ["lid_hinge"]
+    # MuJoCo's qpos order: a body's own joints first (even written after a child body), then
+    # its children depth first; a ball joint holds 4 values, a free joint 7
+    other = tmp_path / "other.xml"
+    other.write_text('<mujoco><worldbody><body name="base"><body name="a"><joint name="a1"/>'
+                     '<body name="object"><joint name="b1" type="ball"/></body></body>'
+                     '<joint name="base1" type="slide"/></body>'
+                     '<body name="loose"><freejoint name="f"/></body></worldbody></mujoco>')
+    layout = mjcf_joints(other)
+    assert [j.name for j in layout.joints] == ["base1", "a1", "b1", "f"] and layout.nq == 13
+    assert layout.articulated  # "object" has no pose dofs: moved by the joints above it
+
+
+def test_a_37_value_state_with_an_extra_object_joint_imports(tmp_path: Path,
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    """The issue's case: one more object dof than TCDM's six; the MJCF says so; it imports, its
+    extra value is kept, and its task registers and builds."""
+    from dexbench.registry import TASK_VERSION, list_tasks
+    from dexbench.task_id import TaskId
+    from dexbench.tasks.factory import make_env
+
+    plain = make_grab_root(tmp_path / "plain")
+    _box_mjcf(plain)
+    six = load_tcdm(write_tcdm(plain / "tcdm_grab" / "trajectories"), plain)
+    root = make_grab_root(tmp_path / "lid")
+    _box_mjcf(root, LID)
+    path = write_tcdm(root / "tcdm_grab" / "trajectories", s0=_s0_extra(0.3))
+    ref = load_tcdm(path, root)
+    assert ref.object_ids == ("grab/box",) and not ref.object_joints
+    np.testing.assert_array_equal(ref.object_pos, six.object_pos)
+    np.testing.assert_array_equal(ref.robot_qpos["adroit"], six.robot_qpos["adroit"])
+    assert ref.meta["object_dofs"] == {"lid_hinge": 0.3}
+    assert ref.meta["object_layout"].startswith("7 object dofs (OBJTx,")
+    assert ref.meta["s0_object_pos"] == six.meta["s0_object_pos"]
+    assert "not simulated" in ref.meta["notes"]
+    # registered from the data root, and built
+    monkeypatch.setenv("DEXBENCH_DATA", str(root))
+    monkeypatch.setenv("DEXBENCH_IMPORTED", "")
+    tid = str(TaskId("Track", "grab_box", "lift", "adroit", TASK_VERSION))
+    assert tid in {e.id for e in list_tasks(source="tcdm")}
+    env = make_env(tid)
+    obs, _ = env.reset(seed=0)
+    for k in range(3):
+        obs, *_ = env.step(env.reference_actions[k + 1])
+    assert np.isfinite(obs).all() and env.reference.meta["object_dofs"] == {"lid_hinge": 0.3}
+
+
+def test_an_imported_37_value_reference_from_elsewhere_is_a_task(tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """`dexbench data import tcdm` of a folder that is not the data root: the converted reference
+    registers and builds (it is read as a DexBench reference, not as a TCDM file)."""
+    import json
+
+    from dexbench.cli import main
+    from dexbench.registry import TASK_VERSION, list_tasks
+    from dexbench.task_id import TaskId
+    from dexbench.tasks.factory import make_env
+
+    elsewhere = make_grab_root(tmp_path / "elsewhere")
+    _box_mjcf(elsewhere, LID)
+    write_tcdm(elsewhere / "tcdm_grab" / "trajectories", name="box_open.npz", s0=_s0_extra(0.2))
+    out = tmp_path / "imported" / "tcdm"
+    assert main(["data", "import", "tcdm", str(elsewhere / "tcdm_grab"), "--out", str(out)]) == 0
+    row = json.loads((out / "index.json").read_text())["references"][0]
+    assert (row["object"], row["name"], row["source"]) == ("grab_box", "open", "tcdm")
+    objects_only = make_grab_root(tmp_path / "objects")  # the meshes, no trajectories
+    _box_mjcf(objects_only, LID)
+    monkeypatch.setenv("DEXBENCH_DATA", str(objects_only))
+    monkeypatch.setenv("DEXBENCH_IMPORTED", str(tmp_path / "imported"))
+    tid = str(TaskId("Track", "grab_box", "open", "adroit", TASK_VERSION))
+    assert tid in {e.id for e in list_tasks(source="tcdm")}
+    env = make_env(tid)
+    env.reset(seed=0)
+    obs, *_ = env.step(env.reference_actions[1])
+    assert np.isfinite(obs).all() and env.reference.meta["object_dofs"] == {"lid_hinge": 0.2}
+
+
+def test_a_length_that_disagrees_with_the_mjcf_names_the_field_and_why(tmp_path: Path) -> None:
+    root = make_grab_root(tmp_path)
+    folder = root / "tcdm_grab" / "trajectories"
+    path = write_tcdm(folder, s0=_s0_extra(0.3))
+    with pytest.raises(ReferenceFormatError) as info:  # no MJCF: TCDM's standard six
+        load_tcdm(path, root)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: s_0['motion_planned']['position'] has shape (37,), expected (36,): "
+                          "30 Adroit joints + 6 object dofs (OBJTx, OBJTy, OBJTz, OBJRx, OBJRy, "
+                          "OBJRz) from TCDM's standard free-object joints")
+    assert "another object model" in msg and "re-download" not in msg and "\n" not in msg
+    mjcf = _box_mjcf(root, LID)
+    with pytest.raises(ReferenceFormatError) as info:  # the MJCF has 7, the file 36
+        load_tcdm(write_tcdm(folder), root)
+    assert f"has shape (36,), expected (37,): 30 Adroit joints + 7 object dofs (OBJTx, OBJTy, " \
+           f"OBJTz, OBJRx, OBJRy, OBJRz, lid_hinge) from {mjcf}" in str(info.value)
+    assert "re-download" not in str(info.value)
+    # a genuinely broken state still says so
+    bad = write_tcdm(folder, s0={"motion_planned": {"position": np.zeros((37, 2))}})
+    with pytest.raises(ReferenceFormatError, match=r"shape \(37, 2\) .* expected a vector of numbers"
+                       r" \(MuJoCo qpos\); re-download"):
+        load_tcdm(bad, root)
+
+
+def _shared_hammer_with_a_claw(data_root: Path, tmp: Path, value: float) -> Path:
+    """A data root laid out like tcdm_grab whose hammer MJCF has one more hinge (a child body)
+    and whose hammer_use1 trajectory (the shared one's arrays) has 37 state values."""
+    from dexbench.references.pickle_data import read_npy_data
+
+    src = data_root / "tcdm_grab"
+    dst = tmp / "tcdm_grab"
+    (dst / "object_mjcf").mkdir(parents=True)
+    (dst / "objects").symlink_to(src / "objects")
+    xml = (src / "object_mjcf" / "hammer.xml").read_text()
+    claw = ('<body name="claw" pos="0 0 0.02"><joint name="claw_hinge" axis="0 1 0"/>'
+            '<geom type="sphere" size="0.005" mass="0.01"/></body>')
+    assert xml.count("</body>") == 1
+    (dst / "object_mjcf" / "hammer.xml").write_text(xml.replace("</body>", claw + "</body>"))
+    with zipfile.ZipFile(src / "trajectories" / "hammer_use1.npz") as zf:
+        s0 = read_npy_data(zf.read("s_0.npy"), "s_0", "")
+    for state in s0.values():
+        for key in ("position", "velocity"):
+            state[key] = np.append(state[key], value)
+    with np.load(src / "trajectories" / "hammer_use1.npz", allow_pickle=False) as raw:
+        arrays = {k: raw[k] for k in raw.files if k != "s_0"}
+    return write_tcdm(dst / "trajectories", name="hammer_use1.npz", s0=s0, **arrays)
+
+
+def test_a_shared_trajectory_with_a_37_dof_object_imports_and_its_task_builds(
+        data_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from dexbench.registry import TASK_VERSION, list_tasks
+    from dexbench.task_id import TaskId
+    from dexbench.tasks.factory import make_env
+
+    shared = _tcdm_root(data_root)
+    path = _shared_hammer_with_a_claw(shared, tmp_path, 0.25)
+    ref = load_tcdm(path, tmp_path)
+    orig = load_tcdm(shared / "tcdm_grab" / "trajectories" / "hammer_use1.npz", shared)
+    np.testing.assert_array_equal(ref.object_pos, orig.object_pos)
+    np.testing.assert_array_equal(ref.robot_qpos["adroit"], orig.robot_qpos["adroit"])
+    assert ref.meta["object_dofs"] == {"claw_hinge": 0.25}
+    assert ref.meta["s0_object_pos"] == orig.meta["s0_object_pos"]
+    monkeypatch.setenv("DEXBENCH_DATA", str(tmp_path))
+    monkeypatch.setenv("DEXBENCH_IMPORTED", "")
+    tid = str(TaskId("Track", "grab_hammer", "use1", "adroit", TASK_VERSION))
+    assert tid in {e.id for e in list_tasks(source="tcdm")}
+    env = make_env(tid)
+    env.reset(seed=0)
+    obs, *_ = env.step(env.reference_actions[1])
+    assert np.isfinite(obs).all() and env.reference.meta["object_dofs"] == {"claw_hinge": 0.25}
+
+
+# ---------------------------------------------------------------------- the door's joints
+def test_the_door_reference_holds_its_joint_angles(data_root: Path, tmp_path: Path) -> None:
+    import mujoco
+
+    from dexbench.assets.objects.articulated import load_articulated
+
+    root = _tcdm_root(data_root)
+    ref = load_tcdm(root / "tcdm_grab" / "trajectories" / "door_open.npz", root)
+    assert ref.object_ids == ("tcdm/door",) and set(ref.object_joints) == {"door_hinge", "latch"}
+    hinge, latch = ref.object_joints["door_hinge"], ref.object_joints["latch"]
+    assert hinge.shape == latch.shape == (ref.T,)
+    assert 0 <= hinge.min() and hinge.max() == pytest.approx(1.107, abs=2e-3)  # opens ~63°
+    assert 0 <= latch.min() and latch.max() <= 1.8  # the latch turns to its 1.8 rad limit
+    fit = ref.meta["object_joint_fit"]
+    assert fit["pos_mm_max"] < 0.5 and fit["rot_deg_max"] < 0.1
+    # forward kinematics of the joints is the handle trajectory
+    door = load_articulated("door", root)
+    model = door.spec().compile()
+    d = mujoco.MjData(model)
+    for t in range(0, ref.T, 10):
+        d.qpos[:] = [hinge[t], latch[t]]
+        mujoco.mj_kinematics(model, d)
+        np.testing.assert_allclose(d.xpos[model.body("object").id], ref.object_pos[t, 0], atol=5e-4)
+    assert Reference.load(ref.save(tmp_path / "door.npz")).equals(ref)
+    # a trajectory the door cannot follow is the file's fault, said in one line
+    with np.load(root / "tcdm_grab" / "trajectories" / "door_open.npz", allow_pickle=False) as raw:
+        arrays = {k: raw[k] for k in raw.files if k != "s_0"}
+    with zipfile.ZipFile(root / "tcdm_grab" / "trajectories" / "door_open.npz") as zf:
+        s0_raw = zf.read("s_0.npy")
+    bad = tmp_path / "bad"
+    (bad / "tcdm_grab").mkdir(parents=True)
+    (bad / "tcdm_grab" / "object_mjcf").symlink_to(root / "tcdm_grab" / "object_mjcf")
+    arrays["object_translation"] = arrays["object_translation"] + [0.0, 0.0, 0.05]
+    path = write_tcdm(bad / "tcdm_grab" / "trajectories", name="door_open.npz", s0_raw=s0_raw,
+                      **arrays)
+    with pytest.raises(ReferenceFormatError, match=r"door_open\.npz: object_translation/"
+                       r"object_orientation at frame \d+ is .*expected within 5 mm") as info:
+        load_tcdm(path, bad)
+    assert "\n" not in str(info.value)

@@ -20,6 +20,7 @@ from dexbench.references.reference import Reference
 
 FORMATS = ("dexycb", "tcdm", "vividex")
 SOURCE = {"dexycb": "dexycb_raw", "tcdm": "tcdm", "vividex": "dexycb"}
+ARTICULATED_SOURCE = "tcdm_articulated"  # a TCDM reference whose object is articulated (the door)
 
 
 def default_out(fmt: str) -> Path:
@@ -56,7 +57,9 @@ def _object_short(object_id: str) -> str:
     from dexbench.assets.objects.catalogue import lookup
 
     kind, _, name = object_id.partition("/")
-    return f"grab_{name}" if kind == "grab" else lookup(object_id).short
+    if kind in ("grab", "tcdm"):  # a GRAB mesh, or a TCDM object model (the door)
+        return f"{kind}_{name}"
+    return lookup(object_id).short
 
 
 def import_references(fmt: str, path: Path, out: Path | None = None
@@ -72,12 +75,9 @@ def import_references(fmt: str, path: Path, out: Path | None = None
         safe = re.sub(r"[^A-Za-z0-9_]", "_", name)
         try:
             ref = load()
-            if ref.meta.get("articulated"):
-                raise ReferenceFormatError(
-                    f"{name}: articulated object {ref.object_ids[0]!r} has no DexBench asset yet "
-                    "(free rigid objects only); skipped")
+            source = ARTICULATED_SOURCE if ref.meta.get("articulated") else SOURCE[fmt]
             row = {"file": re.sub(r"[^A-Za-z0-9_.-]", "_", stem) + ".npz",
-                   "object": _object_short(ref.object_ids[0]), "name": safe, "source": SOURCE[fmt]}
+                   "object": _object_short(ref.object_ids[0]), "name": safe, "source": source}
             file = ref.save(out / row["file"])
         except (DexBenchError, OSError, ValueError) as exc:
             failures.append((name, str(exc)))

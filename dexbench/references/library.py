@@ -6,7 +6,9 @@ Sources:
   ``builtin_opposite``), for Relocate and Track;
 - ``dexycb``: the DexYCB-derived Adroit trajectories under the data root (``dexycb_vividex``);
 - ``tcdm``: the GRAB/TCDM object trajectories under the data root (``tcdm_grab``); Adroit only
-  (they carry a pregrasp pose, no hand keypoints); the articulated ``door_open`` is skipped;
+  (they carry a pregrasp pose, no hand keypoints);
+- ``tcdm_articulated``: those whose object is articulated (its MJCF's ``object`` body has no pose
+  dofs: ``door_open``, object ``tcdm_door``), for the Articulate family only;
 - imported ones: ``dexbench data import <format> <path>`` writes references plus an
   ``index.json`` into a folder under `dexbench.paths.imported_dirs` (e.g. ``dexycb_raw``).
 """
@@ -29,6 +31,7 @@ CARRY_NAMES = ("builtin_far", "builtin_opposite")  # = synthetic.CARRY_VARIANTS 
 #: Sources whose references carry hand keypoints (human or Adroit) and so retarget to every hand.
 RETARGETABLE = ("builtin", "builtin_carry", "dexycb", "dexycb_raw")
 INDEX_FILE = "index.json"
+TCDM_ARTICULATED = "tcdm_articulated"  # = dexbench.registry.ARTICULATED_SOURCES (registry imports us)
 _ID_PART = re.compile(r"^[A-Za-z0-9_]+$")  # what an id part may be (`dexbench.task_id`)
 _SKIPPED: set[str] = set()
 
@@ -51,9 +54,10 @@ class ReferenceEntry:
 
     object: str
     name: str
-    source: str  # "builtin", "dexycb", "tcdm", "dexycb_raw"
+    source: str  # "builtin", "dexycb", "tcdm", "tcdm_articulated", "dexycb_raw"
     path: Path | None = None
     subject: int | None = None
+    imported: bool = False  # a converted reference (`dexbench data import`), read as it is
 
 
 def discover(data_root: Path | None | str = "auto") -> list[ReferenceEntry]:
@@ -75,8 +79,14 @@ def discover(data_root: Path | None | str = "auto") -> list[ReferenceEntry]:
                                   entry.subject))
     if root is not None:
         for entry in tcdm.discover_tcdm(root):
-            if not entry.articulated:
-                out.append(ReferenceEntry(f"grab_{entry.object}", entry.motion, "tcdm", entry.path))
+            try:
+                articulated = entry.articulated
+            except DexBenchError as exc:
+                skip(entry.path, f"its object model cannot be read ({exc})")
+                continue
+            out.append(ReferenceEntry(f"tcdm_{entry.object}", entry.motion, TCDM_ARTICULATED,
+                                      entry.path) if articulated else
+                       ReferenceEntry(f"grab_{entry.object}", entry.motion, "tcdm", entry.path))
     out = [e for e in out if _valid_parts(e)]
     seen = {(e.object, e.name) for e in out}
     for entry in _imported():
@@ -128,7 +138,8 @@ def _index_entries(index: Path) -> list[ReferenceEntry]:
         if not all(_ID_PART.match(f) for f in fields[:3]):
             skip(index, f"row {i}: object, name and source must be letters, digits and _")
             continue
-        out.append(ReferenceEntry(fields[0], fields[1], fields[2], index.parent / fields[3]))
+        out.append(ReferenceEntry(fields[0], fields[1], fields[2], index.parent / fields[3],
+                                  imported=True))
     return out
 
 
@@ -145,7 +156,7 @@ def write_index(folder: Path, rows: list[dict]) -> Path:
 #: built-in references are made on DexBench's procedural meshes, human demonstrations on the
 #: real scans (certified references record their own in ``meta["object_mesh"]``).
 SOURCE_MESH = {BUILTIN: "procedural", BUILTIN_CARRY: "procedural", "dexycb": "ycb",
-               "dexycb_raw": "ycb", "tcdm": "grab", "certified": "ycb"}
+               "dexycb_raw": "ycb", "tcdm": "grab", TCDM_ARTICULATED: "auto", "certified": "ycb"}
 
 
 def hands_for(entry: ReferenceEntry) -> tuple[str, ...]:
@@ -172,7 +183,10 @@ def find(object_short: str, name: str) -> ReferenceEntry:
 
 def load(entry: ReferenceEntry, mesh: str = "procedural") -> Reference:
     """Load the reference of ``entry`` (built-ins: the shipped one for ``mesh="procedural"``, else
-    generated on the ``mesh`` kind of object; see `dexbench.references.synthetic`)."""
+    generated on the ``mesh`` kind of object; see `dexbench.references.synthetic`); an imported
+    entry is already a DexBench reference, whatever its source."""
+    if entry.imported:
+        return Reference.load(entry.path)
     if entry.source in (BUILTIN, BUILTIN_CARRY):
         from dexbench.references.synthetic import builtin_reference
 
@@ -181,7 +195,7 @@ def load(entry: ReferenceEntry, mesh: str = "procedural") -> Reference:
         from dexbench.references.dexycb import load_vividex_cached
 
         return load_vividex_cached(entry.path)
-    if entry.source == "tcdm":
+    if entry.source in ("tcdm", TCDM_ARTICULATED):
         from dexbench.references.tcdm import load_tcdm_cached
 
         return load_tcdm_cached(entry.path)

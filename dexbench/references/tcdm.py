@@ -5,8 +5,19 @@ Files: ``<task>.npz`` with ``<task>`` = ``<object>_<motion>`` (``hammer_use1``, 
 ``tcdm_grab/objects`` (all 35 GRAB tasks) or, for ``door``, TCDM's articulated door. Keys:
 ``object_translation`` (T, 3), ``object_orientation`` (T, 4, wxyz), ``length``, ``SIM_SUBSTEPS``,
 ``DATA_SUBSTEPS`` and ``s_0``, a pickled dict of pregrasp states (``initialized``,
-``motion_planned``, sometimes ``learned``), each with ``position``/``velocity`` of the 30 Adroit joints
-then the object dofs (6 slide/hinge dofs of TCDM's object, 2 hinges for the door).
+``motion_planned``, sometimes ``learned``), each with ``position``/``velocity``: MuJoCo ``qpos`` of
+TCDM's scene, the 30 Adroit joints then the object's own joints.
+
+- Object joints. Their number, names and types are read from the object's own MJCF,
+  ``<data_root>/tcdm_grab/object_mjcf/<object>.xml`` (`dexbench.assets.objects.articulated.mjcf_joints`:
+  qpos order, a hinge or slide 1 value, a ball 4, a free joint 7); without that file, TCDM's
+  standard six (``OBJTx`` .. ``OBJRz``). Every shared GRAB object has those six (36 values); the
+  door has ``door_hinge`` and ``latch`` (32); an object with a seventh joint gives 37, and imports.
+  A length that disagrees with the layout is a one-line error naming the field, the shape found,
+  the shape expected and why (30 Adroit joints + N object dofs from that MJCF): the trajectory was
+  recorded with another object model, so the fix is the model, not a new download. Joints beyond a
+  free object's six pose dofs are kept in ``meta["object_dofs"]`` (their ``s_0`` values) and not
+  simulated: DexBench's GRAB asset is the rigid ``object`` body.
 
 What the importer does (each checked on the 36 shared files, see ``tests/test_tcdm.py``):
 
@@ -41,11 +52,19 @@ What the importer does (each checked on the 36 shared files, see ``tests/test_tc
 - ``s_0`` is read by :func:`dexbench.references.pickle_data.read_npy_data`, which parses the pickle
   opcodes itself and rebuilds only plain data (dicts, lists, numbers, numeric numpy arrays): nothing
   from the file is unpickled or run, and anything else is a one-line ReferenceFormatError.
-- ``door_open``: the door is articulated (frame + ``door_hinge`` + ``latch``, ``object_mjcf/door.xml``)
-  and ``objects/`` has no door, so it cannot be a free rigid object. The trajectory still imports: the
-  handle point (TCDM's massless ``door/object`` body, world position and orientation) as object
-  ``tcdm/door_handle`` with ``meta["articulated"] = True`` and the door dofs of ``s_0``; there is no
-  asset for it, so no DexBench task can simulate it yet.
+- Articulated objects (``door_open``): an object whose ``object`` body has no pose dofs of its own
+  is fixed at its base and moved by the joints above it (``object_mjcf/door.xml``: frame,
+  ``door_hinge``, ``latch``; the tracked ``object`` body is the handle point). It imports as object
+  ``tcdm/<object>`` (`dexbench.assets.objects.articulated.ArticulatedAsset`, its own MJCF placed
+  as TCDM's suite places it): ``object_pos``/``object_quat`` the tracked body's frame
+  (``object_translation`` − R·ipos; the massless handle: ``object_translation`` itself, its
+  origin), and ``object_joints`` the
+  joint angles that put the body there, solved frame by frame on the object's own model
+  (`fit_object_joints`, damped least squares from the previous frame, within the joint ranges).
+  On ``door_open`` the fit leaves at most 0.16 mm / 0.06° (median 0.0006 mm: the 40 Hz resampling
+  interpolates poses, not joints; ``meta["object_joint_fit"]``); a fit worse
+  than ``FIT_POS_TOL`` / ``FIT_ROT_TOL`` means the file and the model disagree: a one-line error.
+  ``meta["articulated"] = True`` and ``meta["object_dofs"]`` holds the ``s_0`` joint values.
 """
 
 from __future__ import annotations
@@ -62,7 +81,9 @@ from typing import Any, Literal
 
 import numpy as np
 
+from dexbench import paths
 from dexbench.assets.cache import sha256_file
+from dexbench.assets.objects.articulated import TRACKED_BODY, JointLayout, joint_layout
 from dexbench.errors import AssetError, ReferenceFormatError
 from dexbench.geometry import quat_angle, quat_angles
 from dexbench.references._io import (
@@ -96,15 +117,13 @@ MOVE_ROT_TOL = math.radians(3.0)
 TCDM_OBJECT_BASE = (0.0, 0.0, 0.2)
 """m: TCDM places its object body here (``object_generator`` default); the object's slide dofs in
 ``s_0`` are offsets from it (world = base + slides, rotation = Rx·Ry·Rz of the hinge dofs)."""
-ARTICULATED = {
-    "door": {
-        "object_id": "tcdm/door_handle",
-        "dofs": ("door_hinge", "latch"),
-        "frame_pos": (-0.149568, 0.243598, 0.381253),  # TCDM suite/tcdm.py sets door/frame here
-        "note": "TCDM's articulated door (object_mjcf/door.xml: frame, door_hinge, latch); the "
-                "trajectory is the handle point door/object; no DexBench asset exists for it",
-    },
-}
+FIT_POS_TOL = 0.005
+"""m, *choice*: an articulated object's joints must put its tracked body this close to the file's
+position at every frame (the door's fit leaves at most 1.6e-4 m)."""
+FIT_ROT_TOL = math.radians(3.0)
+"""rad, *choice*: ... and this close to its orientation."""
+FIT_ITERATIONS = 100
+"""Damped least-squares iterations per frame at most (the door converges in < 10)."""
 S0_FIX = "re-download the TCDM file, or re-export the trajectory with numeric arrays only"
 """The fix named by an ``s_0`` that is corrupt or not plain data."""
 REQUIRED_KEYS = ("object_translation", "object_orientation", "SIM_SUBSTEPS", "DATA_SUBSTEPS", "s_0")
@@ -113,26 +132,38 @@ _STEM_RE = re.compile(r"^(?P<object>[a-z0-9]+)_(?P<motion>[a-z0-9_]+)$")
 
 
 # ---------------------------------------------------------------------- discovery
+def auto_root(path: Path) -> Path | None:
+    """The data root of a trajectory: ``<root>`` for ``<root>/tcdm_grab/trajectories/<f>.npz``
+    (its objects and MJCFs lie beside it), else `dexbench.paths.data_root`."""
+    path = Path(path)
+    if path.parent.name == SUBDIR[1] and path.parent.parent.name == SUBDIR[0]:
+        return path.parent.parent.parent
+    return paths.data_root()
+
+
 @dataclass(frozen=True)
 class TcdmEntry:
-    """One TCDM trajectory file, as described by its name (nothing read from it)."""
+    """One TCDM trajectory file, as described by its name; its object's joint layout is read
+    (small, memoised) from the MJCF under its data root (`auto_root`) when asked for."""
 
     path: Path
     task: str  # file stem, e.g. "hammer_use1"
     object: str  # part before the first "_", e.g. "hammer"
     motion: str  # the rest, e.g. "use1"
 
+    def layout(self, data_root: Path | str | None | Literal["auto"] = "auto") -> JointLayout:
+        """The object's joints (`dexbench.assets.objects.articulated.joint_layout`)."""
+        return joint_layout(self.object, auto_root(self.path) if data_root == "auto" else data_root)
+
     @property
     def articulated(self) -> bool:
-        """True for objects that are not free rigid bodies (``door``)."""
-        return self.object in ARTICULATED
+        """True for objects that are not free rigid bodies (the door): see the module doc."""
+        return self.layout().articulated
 
     @property
     def object_id(self) -> str:
-        """``grab/<object>``, or ``tcdm/door_handle`` for the door."""
-        if self.object in ARTICULATED:
-            return str(ARTICULATED[self.object]["object_id"])
-        return f"grab/{self.object}"
+        """``grab/<object>``, or ``tcdm/<object>`` for an articulated one (``tcdm/door``)."""
+        return f"tcdm/{self.object}" if self.articulated else f"grab/{self.object}"
 
     @property
     def name(self) -> str:
@@ -213,8 +244,9 @@ def _read_file(path: Path) -> tuple[dict[str, np.ndarray], Any]:
     return arrays, read_npy_data(s0_raw, f"{src}: s_0", S0_FIX)
 
 
-def _state(s0: Any, key: str, n_dof: int, src: str) -> np.ndarray:
-    """``s_0[key]["position"]`` as float64, checked to hold 30 Adroit joints + ``n_dof`` object dofs."""
+def _state(s0: Any, key: str, layout: JointLayout, src: str) -> np.ndarray:
+    """``s_0[key]["position"]`` as float64, checked to hold the 30 Adroit joints + the object's
+    ``layout.nq`` joint values (its MJCF's, see the module doc)."""
     fail = f"{src}: s_0"
     if not isinstance(s0, dict):
         raise ReferenceFormatError(f"{fail} is a {type(s0).__name__}, not a dict of states; re-download")
@@ -222,9 +254,18 @@ def _state(s0: Any, key: str, n_dof: int, src: str) -> np.ndarray:
         raise ReferenceFormatError(f"{fail} has no {key!r} state with a 'position' (has "
                                    f"{sorted(map(str, s0))}); pick another pregrasp_key or re-download")
     pos = np.asarray(s0[key]["position"])
-    if pos.dtype.kind not in "fiu" or pos.shape != (ADROIT_NQ + n_dof,):
-        raise ReferenceFormatError(f"{fail}[{key!r}]['position'] has shape {pos.shape} dtype {pos.dtype}, "
-                                   f"expected ({ADROIT_NQ + n_dof},) numbers; re-download the file")
+    field_ = f"{fail}[{key!r}]['position']"
+    if pos.dtype.kind not in "fiu" or pos.ndim != 1:
+        raise ReferenceFormatError(f"{field_} has shape {pos.shape} dtype {pos.dtype}, expected a "
+                                   "vector of numbers (MuJoCo qpos); re-download the file")
+    want, extra = ADROIT_NQ + layout.nq, pos.shape[0] - ADROIT_NQ
+    if pos.shape != (want,):
+        why = (f"its {extra} object values belong to another object model: give "
+               "tcdm_grab/object_mjcf/ the MJCF the trajectory was recorded with (or name the file "
+               "after that object)") if extra >= 0 else \
+            f"it holds fewer values than the {ADROIT_NQ} Adroit joints; re-download the file"
+        raise ReferenceFormatError(f"{field_} has shape {pos.shape}, expected ({want},): "
+                                   f"{ADROIT_NQ} Adroit joints + {layout.describe()}; {why}")
     pos = pos.astype(np.float64)
     if not np.isfinite(pos).all():
         raise ReferenceFormatError(f"{fail}[{key!r}]['position'] has NaN/inf; re-download the file")
@@ -305,34 +346,39 @@ def load_tcdm(
     ``object_pos`` (m, world) is the object body origin (TCDM's COM converted, see the module doc),
     ``object_quat`` wxyz; resampled from TCDM's 25 Hz to ``fps`` (None keeps 25 Hz).
     ``robot_qpos["adroit"]`` (T, 30) holds the ``pregrasp_key`` pregrasp joint vector at every frame,
-    ``robot_keypoints["adroit"]`` (T, 6, 3) its forward kinematics. ``data_root`` locates the object
-    meshes (``tcdm_grab/objects``) for the centre-of-mass conversion. Errors:
-    ReferenceFormatError (file) or AssetError (object meshes), one line naming the path and the fix.
+    ``robot_keypoints["adroit"]`` (T, 6, 3) its forward kinematics. An articulated object also gets
+    ``object_joints`` (T,) per joint (rad / m). ``data_root`` locates the object's MJCF and meshes
+    (``tcdm_grab/object_mjcf``, ``tcdm_grab/objects``; "auto": `auto_root`). Errors:
+    ReferenceFormatError (file) or AssetError (object model), one line naming the path and the fix.
     """
     path = Path(path)
     src = str(path)
     fail = failer(src, "re-download the TCDM file")
     entry = parse_name(path)
+    root = auto_root(path) if data_root == "auto" else data_root
     data, s0 = _read_file(path)
     sim_substeps, data_substeps = read_substeps(data, fail)
     source_fps = data_substeps / (sim_substeps * SOURCE_TIMESTEP)
     trans, quat, T, length = _object_track(data, fail)
-    articulated = ARTICULATED.get(entry.object)
-    state = _state(s0, pregrasp_key, len(articulated["dofs"]) if articulated else 6, src)
+    try:
+        layout = entry.layout(root)
+    except AssetError as exc:
+        raise AssetError(f"{src}: its object {entry.object!r}: {exc}") from exc
+    state = _state(s0, pregrasp_key, layout, src)
     meta = _meta(entry, path, s0, pregrasp_key, source_fps, T, length)
     notes = ["TCDM object trajectory of a GRAB motion; the hand is only the pregrasp pose, held"]
     if length < T:
         notes.append(f"cut to TCDM's length={length} of {T} stored frames")
-    if articulated:
-        pos, obj_id, more = _handle_origin(articulated, trans, state)
-        meta.update(more)
-        notes.append(str(articulated["note"]))
-    else:
-        pos, obj_id, more = _body_origin(entry, trans, quat, state, data_root, src)
-        meta.update(more)
+    origin = _articulated_origin if layout.articulated else _body_origin
+    pos, obj_id, more = origin(entry, trans, quat, state, layout, root, src)
+    note = more.pop("note")
+    if note:
+        notes.append(note)
+    meta.update(more)
     notes.append("motion_planned velocity in the source repeats its positions; not used")
     meta["notes"] = "; ".join(notes)
-    return _reference(state[:ADROIT_NQ], pos, quat, obj_id, source_fps, fps, meta, src)
+    ref = _reference(state[:ADROIT_NQ], pos, quat, obj_id, source_fps, fps, meta, src)
+    return _with_joints(ref, entry, root, src) if layout.articulated else ref
 
 
 def _object_track(data: dict[str, np.ndarray], fail: Fail) -> tuple[np.ndarray, np.ndarray, int, int]:
@@ -379,36 +425,76 @@ def _meta(entry: TcdmEntry, path: Path, s0: Any, pregrasp_key: str, source_fps: 
     }
 
 
-def _handle_origin(articulated: dict[str, Any], trans: np.ndarray, state: np.ndarray
-                   ) -> tuple[np.ndarray, str, dict[str, Any]]:
-    """The door: object positions (the handle's), id and meta entries (the door dofs of ``s_0``)."""
-    dofs = dict(zip(articulated["dofs"], state[ADROIT_NQ:].tolist(), strict=True))
-    # the handle body is massless: TCDM's xipos is its origin
-    return trans, str(articulated["object_id"]), {
-        "articulated": True, "object_dofs": dofs, "door_frame_pos": list(articulated["frame_pos"])}
+def _object_values(layout: JointLayout, state: np.ndarray) -> dict[str, Any]:
+    """The object's ``s_0`` values by joint name (a number, or a list for a ball / free joint)."""
+    out, a = {}, ADROIT_NQ
+    for j in layout.joints:
+        v = state[a:a + j.width].tolist()
+        out[j.name] = v[0] if j.width == 1 else v
+        a += j.width
+    return out
+
+
+def _articulated_origin(entry: TcdmEntry, trans: np.ndarray, quat: np.ndarray, state: np.ndarray,
+                        layout: JointLayout, data_root: Path | str | None, src: str
+                        ) -> tuple[np.ndarray, str, dict[str, Any]]:
+    """An articulated object: its tracked body's origins (TCDM's xipos moved by R(q)·ipos), id and
+    meta entries (the ``s_0`` joint values, where its base is)."""
+    asset = _articulated_asset(entry, data_root, src)
+    model, body = _fit_model(asset)
+    # A massless body (the door's handle point) has no centre of mass: TCDM's trajectory is its
+    # origin (on the source frames the exact joint angles put the origin there to < 1e-6 m;
+    # MuJoCo's ipos of a massless body is not 0).
+    pos = trans - _quat_mat(quat) @ model.body_ipos[body] if model.body_mass[body] > 0 else trans
+    return pos, asset.id, {
+        "articulated": True, "object_dofs": _object_values(layout, state),
+        "object_base_pos": list(asset.base_pos), "object_mjcf": asset.mjcf.name,
+        "note": f"TCDM's articulated {entry.object} ({asset.mjcf.name}: "
+                f"{', '.join(j.name for j in layout.joints)}); the trajectory is its "
+                f"'{asset.tracked_body}' body; object_joints solved from it"}
 
 
 def _body_origin(entry: TcdmEntry, trans: np.ndarray, quat: np.ndarray, state: np.ndarray,
-                 data_root: Path | str | None | Literal["auto"], src: str
+                 layout: JointLayout, data_root: Path | str | None, src: str
                  ) -> tuple[np.ndarray, str, dict[str, Any]]:
     """A rigid GRAB object: its body origins (TCDM's centre of mass moved by R(q)·com), id and
-    meta entries (the centre of mass, and where ``s_0`` puts the object)."""
+    meta entries (the centre of mass, where ``s_0`` puts the object, and any joints beyond its
+    pose dofs, which are not simulated)."""
     try:
         com = object_com(entry.object, data_root)
     except AssetError as exc:
         raise AssetError(f"{src}: its object {entry.object!r}: {exc}") from exc
     pos = trans - _quat_mat(quat) @ com
-    s0_pos, s0_quat = tcdm_object_pose(state[ADROIT_NQ:])
-    s0_origin = s0_pos  # s_0 dofs place the body origin
-    return pos, entry.object_id, {
+    s0_pos, s0_quat = _s0_pose(layout, state)
+    more: dict[str, Any] = {
         "articulated": False,
         "com_m": com.tolist(),
         "position_note": "object_pos = object_translation (TCDM COM, xipos) - R(q) com",
-        "s0_object_pos": s0_origin.tolist(),
+        "s0_object_pos": s0_pos.tolist(),
         "s0_object_quat": s0_quat.tolist(),
-        "s0_object_offset_m": float(np.linalg.norm(s0_origin - pos[0])),
+        "s0_object_offset_m": float(np.linalg.norm(s0_pos - pos[0])),
         "s0_object_angle_deg": float(np.degrees(quat_angle(s0_quat, quat[0]))),
+        "note": "",
     }
+    if not layout.standard:  # a seventh joint, a lid...: read, kept, not simulated
+        values = _object_values(layout, state)
+        more["object_dofs"] = {j.name: values[j.name] for j in layout.extra}
+        more["object_layout"] = layout.describe()
+        more["note"] = (f"object joints beyond the pose dofs ({', '.join(more['object_dofs'])}) "
+                        "are not simulated: the asset is the rigid 'object' body")
+    return pos, entry.object_id, more
+
+
+def _s0_pose(layout: JointLayout, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where ``s_0`` puts a free object's body (world pos, wxyz quat): its six TCDM pose dofs
+    (`tcdm_object_pose`) or its free joint's absolute pose."""
+    offsets = np.cumsum([0] + [j.width for j in layout.joints])
+    first = ADROIT_NQ + int(offsets[layout.pose[0]])
+    if layout.joints[layout.pose[0]].type == "free":
+        q = state[first:first + 7]
+        return q[:3].copy(), q[3:] / np.linalg.norm(q[3:])
+    idx = [ADROIT_NQ + int(offsets[i]) for i in layout.pose]
+    return tcdm_object_pose(state[idx])
 
 
 def _reference(qpos: np.ndarray, pos: np.ndarray, quat: np.ndarray, obj_id: str, source_fps: float,
@@ -437,6 +523,98 @@ def _reference(qpos: np.ndarray, pos: np.ndarray, quat: np.ndarray, obj_id: str,
     return ref.normalize_quats(source=src).validate(source=src)
 
 
+# ---------------------------------------------------------------------- articulated objects
+def _articulated_asset(entry: TcdmEntry, data_root: Path | str | None, src: str) -> Any:
+    from dexbench.assets.objects.articulated import load_articulated
+
+    try:
+        return load_articulated(entry.object, data_root)
+    except AssetError as exc:
+        raise AssetError(f"{src}: its object {entry.object!r}: {exc}") from exc
+
+
+@functools.lru_cache(maxsize=8)
+def _fit_model_cached(xml: str) -> tuple[Any, int]:
+    import mujoco
+
+    model = mujoco.MjSpec.from_string(xml).compile()
+    return model, int(model.body(TRACKED_BODY).id)
+
+
+def _fit_model(asset: Any) -> tuple[Any, int]:
+    """The articulated object's own compiled model (nothing else in it) and its tracked body."""
+    return _fit_model_cached(asset.xml)
+
+
+def fit_object_joints(model: Any, body: int, pos: np.ndarray, quat: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Joint positions (T, nq) of ``model`` (hinges and slides only) that put ``body``'s frame at
+    ``pos`` (T, 3; m, world) / ``quat`` (T, 4; wxyz), frame by frame: damped least squares on the
+    position and rotation errors (rotation weighted by 0.1 m/rad), started from ``qpos0`` then
+    from the previous frame, clipped to the joint ranges. Also the residual position (m) and
+    rotation (rad) errors per frame."""
+    import mujoco
+
+    d = mujoco.MjData(model)
+    lo = np.where(model.jnt_limited, model.jnt_range[:, 0], -np.inf)
+    hi = np.where(model.jnt_limited, model.jnt_range[:, 1], np.inf)
+    q = model.qpos0.copy()
+    out, e_pos, e_rot = np.zeros((len(pos), model.nq)), np.zeros(len(pos)), np.zeros(len(pos))
+    jac = np.zeros((6, model.nv))
+    err, dq = np.zeros(6), np.zeros(3)
+    for t in range(len(pos)):
+        for _ in range(FIT_ITERATIONS):
+            d.qpos[:] = q
+            mujoco.mj_kinematics(model, d)
+            mujoco.mj_comPos(model, d)
+            err[:3] = pos[t] - d.xpos[body]
+            mujoco.mju_subQuat(dq, quat[t], d.xquat[body])  # body frame
+            err[3:] = d.xmat[body].reshape(3, 3) @ dq
+            mujoco.mj_jacBody(model, d, jac[:3], jac[3:], body)
+            w = np.array([1.0, 1.0, 1.0, 0.1, 0.1, 0.1])[:, None]
+            J, e = w * jac, w[:, 0] * err
+            step = np.linalg.solve(J.T @ J + 1e-9 * np.eye(model.nv), J.T @ e)
+            q = np.clip(q + step, lo, hi)
+            if np.abs(step).max() < 1e-12:
+                break
+        out[t], e_pos[t], e_rot[t] = q, np.linalg.norm(err[:3]), np.linalg.norm(err[3:])
+    return out, e_pos, e_rot
+
+
+def _with_joints(ref: Reference, entry: TcdmEntry, data_root: Path | str | None, src: str
+                 ) -> Reference:
+    """``ref`` with ``object_joints`` fitted to its object poses (`fit_object_joints`), the fit's
+    residuals in ``meta["object_joint_fit"]``; ReferenceFormatError when the model cannot put its
+    tracked body where the file says (`FIT_POS_TOL`, `FIT_ROT_TOL`)."""
+    asset = _articulated_asset(entry, data_root, src)
+    model, body = _fit_model(asset)
+    kinds = {int(t) for t in model.jnt_type}
+    if not kinds <= {int(mjt) for mjt in _hinge_slide()}:
+        raise AssetError(f"{src}: {asset.mjcf} has ball or free joints in its chain; only hinge "
+                         "and slide joints can be fitted to the trajectory")
+    q, e_pos, e_rot = fit_object_joints(model, body, ref.object_pos[:, 0], ref.object_quat[:, 0])
+    t = int(np.argmax(np.maximum(e_pos / FIT_POS_TOL, e_rot / FIT_ROT_TOL)))
+    if e_pos[t] > FIT_POS_TOL or e_rot[t] > FIT_ROT_TOL:
+        raise ReferenceFormatError(
+            f"{src}: object_translation/object_orientation at frame {t} is {e_pos[t] * 1000:.1f} mm / "
+            f"{math.degrees(e_rot[t]):.1f} deg from any pose of {asset.mjcf}'s '{TRACKED_BODY}' body "
+            f"(expected within {FIT_POS_TOL * 1000:g} mm / {math.degrees(FIT_ROT_TOL):g} deg: the "
+            "trajectory moves it by those joints); give object_mjcf/ the model it was recorded with")
+    out = ref.copy()
+    out.object_joints = {model.joint(j).name: q[:, model.jnt_qposadr[j]] for j in range(model.njnt)}
+    out.meta["object_joint_fit"] = {
+        "method": "damped least squares per frame on the object's own model, within joint ranges",
+        "pos_mm_max": float(e_pos.max() * 1000), "pos_mm_median": float(np.median(e_pos) * 1000),
+        "rot_deg_max": float(np.degrees(e_rot.max()))}
+    return out.validate(source=src)
+
+
+def _hinge_slide() -> tuple[Any, Any]:
+    import mujoco
+
+    return mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE
+
+
 # ---------------------------------------------------------------------- cached import
 def load_tcdm_cached(
     path: str | os.PathLike[str],
@@ -445,8 +623,9 @@ def load_tcdm_cached(
 ) -> Reference:
     """:func:`load_tcdm`, converted once into the disk cache and read from there afterwards.
 
-    Key: sha256 of the file's content, :data:`IMPORTER_VERSION`, ``fps``, the pregrasp key, and for
-    GRAB objects the object asset's cache key (so new meshes re-convert). Returns a fresh copy.
+    Key: sha256 of the file's content, :data:`IMPORTER_VERSION`, ``fps``, the pregrasp key, the
+    object asset's cache key (so new meshes or a changed door model re-convert), and for a
+    non-standard joint layout the layout and the fit's settings. Returns a fresh copy.
     """
     from dexbench.assets.cache import build_once
 
@@ -454,13 +633,16 @@ def load_tcdm_cached(
     if not p.is_file():
         return load_tcdm(p, data_root, fps)  # raises the usual "no such file" error
     entry = parse_name(p)
-    asset_key = None
-    if not entry.articulated:
-        from dexbench.assets.objects.grab import load_grab_object
-
-        asset_key = load_grab_object(entry.object, data_root).cache_key
+    root = auto_root(p) if data_root == "auto" else data_root
+    try:
+        asset_key, layout = _asset_key(entry, root)
+    except AssetError:
+        return load_tcdm(p, data_root, fps)  # raises the error naming the file and the fix
     key = {"kind": "tcdm", "importer": IMPORTER_VERSION, "sha256": sha256_file(p), "fps": fps,
            "pregrasp_key": PREGRASP_KEY, "asset": asset_key, "name": p.name}
+    if not layout.standard:
+        key["layout"] = layout.describe()
+        key["fit"] = [FIT_POS_TOL, FIT_ROT_TOL, FIT_ITERATIONS]
 
     def build(tmp: Path) -> dict:
         load_tcdm(p, data_root, fps).save(tmp / "reference.npz")
@@ -470,38 +652,34 @@ def load_tcdm_cached(
     return Reference.load(folder / str(manifest["file"]))
 
 
+def _asset_key(entry: TcdmEntry, data_root: Path | str | None) -> tuple[str, JointLayout]:
+    """The cache key of the entry's object asset (GRAB mesh, or articulated MJCF) and its layout."""
+    layout = entry.layout(data_root)
+    if layout.articulated:
+        from dexbench.assets.objects.articulated import load_articulated
+
+        return load_articulated(entry.object, data_root).cache_key, layout
+    from dexbench.assets.objects.grab import load_grab_object
+
+    return load_grab_object(entry.object, data_root).cache_key, layout
+
+
 
 # ---------------------------------------------------------------------- the articulated door
 def door_scene(data_root: Path | str | None = None):
     """A `build_scene` ``extras`` hook that adds TCDM's articulated door (``object_mjcf/door.xml``:
-    frame, ``door_hinge``, ``latch``) where TCDM places it, prefixed ``door/``.
+    frame, ``door_hinge``, ``latch``) where TCDM places it, prefixed ``door/``
+    (`dexbench.assets.objects.articulated.ArticulatedAsset`; materials dropped: the door's
+    textures are not part of the shared data). Tasks add it as their object instead
+    (``tcdm/door``, names ``object0/...``)."""
+    from dexbench.assets.objects.articulated import load_articulated
 
-    The door's textures are not part of the shared data, so its materials are dropped (plain
-    colours). This lets the ``door_open`` reference's object be compiled and stepped with the
-    Adroit; DexBench has no articulated-object task yet, so no id is registered for it.
-    """
-    import xml.etree.ElementTree as ET
-
-    import mujoco
-
-    folder = trajectories_dir(data_root)
-    if folder is None:
+    if trajectories_dir(data_root) is None:
         raise AssetError("the door model needs the TCDM data: set DEXBENCH_DATA to a folder with "
                          "tcdm_grab/")
-    xml = folder.parent / "object_mjcf" / "door.xml"
-    if not xml.is_file():
-        raise AssetError(f"{xml} is missing: the TCDM door model comes with tcdm_grab/object_mjcf")
-    root = ET.parse(xml).getroot()
-    for parent in list(root.iter()):
-        for child in list(parent):
-            if child.tag in ("include", "asset"):
-                parent.remove(child)
-    for elem in root.iter():
-        elem.attrib.pop("material", None)
-    door = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
-    door.body("frame").pos = list(ARTICULATED["door"]["frame_pos"])
+    door = load_articulated("door", paths.data_root() if data_root is None else data_root)
 
     def extras(spec) -> None:
-        spec.attach(door, prefix="door/", frame=spec.worldbody.add_frame())
+        door.attach(spec, prefix="door/")
 
     return extras
