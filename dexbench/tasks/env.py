@@ -196,9 +196,15 @@ class DexEnv(gym.Env):
         """The index arrays the per-step reads use: object qpos/qvel slices, each geom's contact
         group, and the keypoint layout (one or two hands, each wrist first)."""
         idx = self.index
-        self._opos_idx = np.array([[a + i for i in range(3)] for a in idx.object_qpos])
-        self._oquat_idx = np.array([[a + 3 + i for i in range(4)] for a in idx.object_qpos])
-        self._ovel_idx = np.array([a + i for a in idx.object_dof for i in range(6)])
+        free_q = [a for a in idx.object_qpos if a >= 0]
+        self._opos_idx = np.array([[a + i for i in range(3)] for a in free_q], dtype=int).reshape(-1, 3)
+        self._oquat_idx = np.array([[a + 3 + i for i in range(4)] for a in free_q],
+                                   dtype=int).reshape(-1, 4)
+        self._ovel_idx = np.array([a + i for a in idx.object_dof if a >= 0 for i in range(6)], dtype=int)
+        # An articulated object (TCDM's door) has no free joint: every object's pose is then read
+        # from its body (`_read_bodies`), and the reference's object joints are placed at reset.
+        self._pose_bodies = None if len(free_q) == len(idx.object_qpos) else idx.object_body.copy()
+        self._prepare_object_joints()
         self._contact_code = idx.geom_link.copy()
         self._contact_code[idx.table_geom] = _TABLE
         self._on_object0 = idx.geom_object == 0
@@ -211,7 +217,35 @@ class DexEnv(gym.Env):
         self._contact_code_list = self._contact_code.tolist()
         self._no_contact = np.zeros(_N_GROUPS, dtype=bool)
 
+    def _prepare_object_joints(self) -> None:
+        """qpos/dof addresses of the reference's ``object_joints`` (object 0's, ``object0/<name>``
+        in the scene) and their values per episode frame (N, n); none for free objects."""
+        names = tuple(self.reference.object_joints)
+        self.object_joint_names = names
+        try:
+            jid = [self.model.joint(f"object0/{n}").id for n in names]
+        except KeyError as exc:
+            raise ReferenceFormatError(
+                f"{self.task_id}: the reference has object joints {list(names)} but object 0 of the "
+                f"scene lacks one ({exc}): the reference belongs to another object model") from exc
+        self._ojoint_qpos = self.model.jnt_qposadr[jid].astype(int)
+        self._ojoint_dof = self.model.jnt_dofadr[jid].astype(int)
+        self._ref_ojoints = np.stack([self.reference.object_joints[n][self._frames] for n in names],
+                                     axis=1) if names else np.zeros((len(self._frames), 0))
+
+    def _place_object_joints(self, f: int) -> None:
+        """Put the object joints at the reference's episode frame ``f``, at rest."""
+        if len(self._ojoint_qpos):
+            self.data.qpos[self._ojoint_qpos] = self._ref_ojoints[f]
+            self.data.qvel[self._ojoint_dof] = 0.0
+
     # ------------------------------------------------------------------ public views
+    @property
+    def ref_object_joints(self) -> np.ndarray:
+        """(horizon + 1, n) the reference's object joint positions per episode frame (rad for
+        hinges, m for slides; ``object_joint_names`` order; n = 0 for free objects; read-only)."""
+        return _frozen(self._ref_ojoints)
+
     @property
     def step_count(self) -> int:
         """Control steps taken in the current episode."""
@@ -395,6 +429,8 @@ class DexEnv(gym.Env):
     # ------------------------------------------------------------------ physics helpers
     def _set_object_pose(self, k: int, pos: np.ndarray, quat: np.ndarray) -> None:
         a = self.index.object_qpos[k]
+        if a < 0:  # articulated: its pose follows its joints (`_place_object_joints`)
+            return
         self.data.qpos[a : a + 3] = pos
         self.data.qpos[a + 3 : a + 7] = quat
 
@@ -416,11 +452,14 @@ class DexEnv(gym.Env):
         d.ctrl[idx.actuators] = self._start_ctrl  # hold the start pose while the object settles
         for k in range(len(self.task.objects)):
             self._set_object_pose(k, ep.object_pos[0, k], ep.object_quat[0, k])
+        self._place_object_joints(0)
         if mode in ("object", "task+object"):
             draw = self._draw_objects(rng, ep, draw)
         # Where the objects were placed, before settling (a certified reference starts there).
-        self.start_draw = {**draw, "object_pos": d.qpos[self._opos_idx].copy(),
-                           "object_quat": d.qpos[self._oquat_idx].copy()}
+        if self._pose_bodies is not None:
+            mujoco.mj_kinematics(m, d)
+        pos, quat, _ = self._object_state()
+        self.start_draw = {**draw, "object_pos": pos.copy(), "object_quat": quat.copy()}
         settle(m, d, idx, self._start_qpos)
         starts.set_episode_reference(self, self.hooks.episode_reference(starts.current_reference(self)))
         state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
@@ -460,10 +499,26 @@ class DexEnv(gym.Env):
     def _read(self) -> None:
         d = self.data
         self._kp = d.site_xpos[self.index.keypoint_site]
-        self._opos = d.qpos[self._opos_idx]
-        self._oquat = d.qpos[self._oquat_idx]
+        self._opos, self._oquat, self._ovel = self._object_state()
         self._fc, self._table = self._contacts()
         self._extra = self.hooks.extra_state()
+
+    def _object_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(K, 3) positions, (K, 4) wxyz quaternions and (6K,) velocities of the objects (world;
+        velocity linear (world) then angular (body frame), as a free joint's qvel). Free objects:
+        their free joints. With an articulated object: every object's body frame and velocity
+        (`mujoco.mj_objectVelocity`), as of the last kinematics — after a step, the start of its
+        last substep, like the keypoint sites."""
+        d = self.data
+        if self._pose_bodies is None:
+            return d.qpos[self._opos_idx], d.qpos[self._oquat_idx], d.qvel[self._ovel_idx]
+        vel = np.zeros((len(self._pose_bodies), 6))
+        world, local = np.zeros(6), np.zeros(6)
+        for k, body in enumerate(self._pose_bodies.tolist()):
+            mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_XBODY, body, world, 0)
+            mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_XBODY, body, local, 1)
+            vel[k, :3], vel[k, 3:] = world[3:], local[:3]
+        return d.xpos[self._pose_bodies], d.xquat[self._pose_bodies], vel.ravel()
 
     def _contacts(self) -> tuple[np.ndarray, bool]:
         """Which link groups (6,) and whether the table touch the first object: one vectorised
@@ -510,7 +565,7 @@ class DexEnv(gym.Env):
             ref_object_lift=float(ref_pos[0, 2] - self._ep_ref_pos[0, 0, 2]),
             object_table_contact=self._table, layout=self.keypoint_layout,
             objects_pos=opos, objects_quat=self._oquat,
-            objects_vel=self.data.qvel[self._ovel_idx].reshape(-1, 6), ref_objects_pos=ref_pos,
+            objects_vel=self._ovel.reshape(-1, 6), ref_objects_pos=ref_pos,
             ref_objects_quat=self._ep_ref_quat[f], extra=self._extra, **optional,
         )
 
@@ -521,7 +576,7 @@ class DexEnv(gym.Env):
         # One concatenation in layout order (see _define_spaces), cast to float32 once.
         return np.concatenate((
             d.qpos[idx.robot_qpos], d.qvel[idx.robot_dof], opos.ravel(), self._oquat.ravel(),
-            d.qvel[self._ovel_idx], kp.ravel(), (opos[0] - kp).ravel(),
+            self._ovel, kp.ravel(), (opos[0] - kp).ravel(),
             (self._ep_goal - opos).ravel(), (self._ep_ref_pos[nxt] - opos).ravel(),
             (self._ep_ref_kp[nxt] - kp).ravel(),
             (float(self._pregrasp[min(k, self.horizon)]), k / self.horizon),
@@ -649,6 +704,7 @@ class DexEnv(gym.Env):
             for j in range(len(self.task.objects)):
                 self._set_object_pose(j, self._ep_ref_pos[f, j], self._ep_ref_quat[f, j])
             d.qvel[self._ovel_idx] = 0.0
+            self._place_object_joints(f)
             mujoco.mj_forward(self.model, d)
         return physics_error
 

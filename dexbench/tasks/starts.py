@@ -396,7 +396,7 @@ def object_start_clear(env: Any, objects: list[int]) -> bool:
     bodies = {int(idx.object_body[k]) for k in objects}
     for k in objects:
         a = idx.object_qpos[k]
-        if not on_table(d.qpos[a:a + 3]):
+        if a >= 0 and not on_table(d.qpos[a:a + 3]):
             return False
     for i in range(d.ncon):
         c = d.contact[i]
