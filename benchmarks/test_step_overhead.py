@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 
 from dexbench.registry import list_tasks
-from tests.family_examples import EXAMPLES
+from tests.family_examples import available
 
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 ROUNDS = 5
-FAMILIES = EXAMPLES  # one example task per family, the tests' own
+FAMILIES = available()  # one example task per family, the tests' own (those this machine has)
 HANDS = ("shadow", "allegro", "leap")
 #: Reward modules timed on the Relocate task (the contact layer runs only for those that need it).
 REWARD_SPECS = ("position", "tracking", "contact_force", "wrench_support", "force_closure",

@@ -69,6 +69,8 @@ RULES: dict[str, FamilyRule] = {
     "Conveyor": FamilyRule(objects=CONVEYOR_OBJECTS, sources=("builtin",), hands=("adroit", "panda")),
     "Bimanual": FamilyRule(sources=("builtin",), hands=("adroit", "shadow", "allegro"),
                            synthetic=("carry", "handover")),
+    # TCDM's door (door_open): its references hold only the Adroit's pregrasp, no keypoints
+    "Articulate": FamilyRule(sources=ARTICULATED_SOURCES, hands=("adroit",), articulated=True),
 }
 
 

@@ -9,7 +9,7 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
-from family_examples import EXAMPLES
+from family_examples import DATA_FAMILIES, EXAMPLES, missing_data
 
 from dexbench.cli import main
 from dexbench.evaluation import evaluate
@@ -22,6 +22,8 @@ def test_every_family_has_an_example():
 
 @pytest.mark.parametrize("family", sorted(EXAMPLES))
 def test_family_makes_resets_steps_and_has_a_card(family, capsys):
+    if missing_data(family):
+        pytest.skip(missing_data(family))
     env = gym.make(EXAMPLES[family])
     obs, info = env.reset(seed=0)
     env.action_space.seed(0)  # unseeded full-range actions sometimes blew up the Conveyor physics
@@ -169,7 +171,8 @@ def test_default_suite_runs_on_a_fresh_machine():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     n_tasks, n_families = map(int, out.stdout.split())
-    assert n_families == len(RULES) and n_tasks >= 40
+    # every family but those whose only objects come with the shared data (TCDM's door)
+    assert n_families == len(set(RULES) - set(DATA_FAMILIES)) and n_tasks >= 40
 
 
 def test_a_data_suite_without_data_says_how_to_get_it(monkeypatch):

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pytest
-from family_examples import EXAMPLES
+from family_examples import EXAMPLES, available, missing_data
 
 from dexbench.evaluation.summary import (
     FAMILY_COLUMNS,
@@ -25,7 +25,7 @@ from dexbench.tasks.factory import FAMILY_MODULES, get_family, make_env
 #: The scripted success per family: replay, or the reference oracle (objects teleported along the
 #: reference) where replay does not succeed on the built-in task. Conveyor: none (record-built).
 SUCCEEDS = {"Relocate": "replay", "Track": "replay", "Grasp": "replay", "Pour": "reference",
-            "PlaceInside": "replay", "Bimanual": "reference"}
+            "PlaceInside": "replay", "Bimanual": "reference", "Articulate": "reference"}
 
 
 def _play(task_id: str, policy: str, fling_at: int | None = None):
@@ -51,7 +51,7 @@ def _play(task_id: str, policy: str, fling_at: int | None = None):
 @pytest.fixture(scope="module")
 def episodes():
     out = {}
-    for fam, tid in EXAMPLES.items():
+    for fam, tid in available().items():
         out[fam, "zero"] = _play(tid, "zero")
         if fam in SUCCEEDS:
             out[fam, "success"] = _play(tid, SUCCEEDS[fam])
@@ -63,6 +63,8 @@ def episodes():
 
 @pytest.mark.parametrize("family", sorted(EXAMPLES))
 def test_is_success_every_step_and_the_episode_success_at_the_end(episodes, family):
+    if missing_data(family):
+        pytest.skip(missing_data(family))
     for kind in ("success", "zero"):
         if (family, kind) not in episodes:
             continue
@@ -219,6 +221,8 @@ def test_every_family_has_its_own_columns(episodes):
         family = get_family(fam)
         assert cols[0] == family.success_key, fam
         assert family.success_key in SUCCESS_KEYS
+        if (fam, "zero") not in episodes:  # its example needs the shared data (missing_data)
+            continue
         _, info, _ = episodes[fam, "zero"]
         missing = set(cols) - set(info["episode_metrics"])
         assert not missing, (fam, missing)

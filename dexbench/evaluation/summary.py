@@ -41,10 +41,11 @@ FAMILY_COLUMNS: dict[str, tuple[str, ...]] = {
     "PlaceInside": ("place_success", "inside_final", "final_speed"),
     "Bimanual": ("track_success", "E_r_deg", "E_t_cm", "E_ft_cm", "ADD_AUC"),
     "Conveyor": ("conveyor_success", "held_final", "final_gripper_distance_cm", "grasp_time_s"),
+    "Articulate": ("articulate_success", "E_q_deg", "E_q_final_deg", "tcdm_obj_success", "E_t_cm"),
 }
 #: Metrics that are a success (0/1): zero in the record of a failed episode.
 SUCCESS_KEYS = ("SR10", "SR3", "SR10_contact", "SR3_contact", "track_success", "grasp_success",
-                "pour_success", "place_success", "conveyor_success")
+                "pour_success", "place_success", "conveyor_success", "articulate_success")
 #: ``success`` is each family's own success metric (``Family.success_key``), so a mixed suite
 #: has one comparable column; then every family's columns (a block holds those of its families).
 SUMMARY_KEYS = ("success", *dict.fromkeys(k for cols in FAMILY_COLUMNS.values() for k in cols))

@@ -24,6 +24,7 @@ FAMILY_MODULES = {
     "PlaceInside": "dexbench.tasks.place_inside:PLACE_INSIDE",
     "Conveyor": "dexbench.tasks.conveyor:CONVEYOR",
     "Bimanual": "dexbench.tasks.bimanual:BIMANUAL",
+    "Articulate": "dexbench.tasks.articulate:ARTICULATE",
 }
 
 
