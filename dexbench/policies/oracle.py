@@ -183,6 +183,9 @@ class OraclePolicy:
         if env.action_mode != "absolute":
             raise ValueError(f"{env.task_id}: the oracle plans absolute actions; use "
                              "action_mode='absolute'")
+        if not len(env.state_layout.object_pos_qpos):
+            raise ValueError(f"{env.task_id}: the oracle plans on free objects' states; this task's "
+                             "object is articulated (no free joint), which it does not model")
         self.env = env
         s = self.settings
         self._rng = np.random.default_rng([s.seed, int(task_info.get("seed") or 0)])

@@ -56,8 +56,9 @@ _LOOP_CONTACTS = 24  # below this many contacts, the contact pass is a plain loo
 @dataclass(frozen=True)
 class StateLayout:
     """Where a task's quantities sit in MuJoCo's vectors, for code that plans on copies of the
-    simulator state (the privileged oracle): per object the qpos addresses of its position (3)
-    and quaternion (4) and the qvel addresses of its 6-D velocity; per geom whether it belongs to
+    simulator state (the privileged oracle): per free object the qpos addresses of its position (3)
+    and quaternion (4) and the qvel addresses of its 6-D velocity (an articulated object has none:
+    its rows are absent); per geom whether it belongs to
     the first object and its contact code (link group 0..5, `TABLE_CODE`, −1 otherwise); the
     actuator control bounds in action order. Read-only."""
 
