@@ -2,7 +2,8 @@
 
 Files: ``<task>.npz`` with ``<task>`` = ``<object>_<motion>`` (``hammer_use1``, ``alarmclock_lift``,
 ``door_open``); the object is the part before the first ``_`` and names a folder of
-``tcdm_grab/objects`` (all 35 GRAB tasks) or, for ``door``, TCDM's articulated door. Keys:
+``tcdm_grab/objects`` (all 35 GRAB tasks) or, for ``door``, TCDM's articulated door; its MJCF
+and meshes are read under the trajectory's own data root (`auto_root`). Keys:
 ``object_translation`` (T, 3), ``object_orientation`` (T, 4, wxyz), ``length``, ``SIM_SUBSTEPS``,
 ``DATA_SUBSTEPS`` and ``s_0``, a pickled dict of pregrasp states (``initialized``,
 ``motion_planned``, sometimes ``learned``), each with ``position``/``velocity``: MuJoCo ``qpos`` of
@@ -58,12 +59,12 @@ What the importer does (each checked on the 36 shared files, see ``tests/test_tc
   ``tcdm/<object>`` (`dexbench.assets.objects.articulated.ArticulatedAsset`, its own MJCF placed
   as TCDM's suite places it): ``object_pos``/``object_quat`` the tracked body's frame
   (``object_translation`` − R·ipos; the massless handle: ``object_translation`` itself, its
-  origin), and ``object_joints`` the
-  joint angles that put the body there, solved frame by frame on the object's own model
-  (`fit_object_joints`, damped least squares from the previous frame, within the joint ranges).
-  On ``door_open`` the fit leaves at most 0.16 mm / 0.06° (median 0.0006 mm: the 40 Hz resampling
-  interpolates poses, not joints; ``meta["object_joint_fit"]``); a fit worse
-  than ``FIT_POS_TOL`` / ``FIT_ROT_TOL`` means the file and the model disagree: a one-line error.
+  origin), and ``object_joints`` the joint angles that put the body there, solved frame by frame
+  on the object's own model (`fit_object_joints`, damped least squares from the previous frame,
+  within the joint ranges). On ``door_open`` the fit leaves at most 0.16 mm / 0.06° (median
+  0.0006 mm: the 40 Hz resampling interpolates poses, not joints; ``meta["object_joint_fit"]``); a
+  fit worse than ``FIT_POS_TOL`` / ``FIT_ROT_TOL`` means the file and the model disagree: a
+  one-line error. The hand is the pregrasp, held, as for every TCDM file.
   ``meta["articulated"] = True`` and ``meta["object_dofs"]`` holds the ``s_0`` joint values.
 """
 
