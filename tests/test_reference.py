@@ -294,3 +294,23 @@ def test_slice() -> None:
     assert ref.slice(None, -2).T == 10
     with pytest.raises(ReferenceFormatError):
         ref.slice(5, 5)
+
+
+def test_object_joints_round_trip_resample_slice_and_checks(tmp_path: Path) -> None:
+    """An articulated object's joint trajectories: written only when present, carried through
+    copy/slice/resample (linear), checked on load."""
+    ref = make_ref(T=5, H=0, contacts=False)
+    assert not any(k.startswith("object_joints/") for k in ref.to_arrays())  # free objects
+    ref.object_joints = {"door_hinge": np.linspace(0.0, 0.4, 5), "latch": np.zeros(5)}
+    back = Reference.load(ref.save(tmp_path / "a.npz"))
+    assert back.equals(ref) and set(back.object_joints) == {"door_hinge", "latch"}
+    np.testing.assert_allclose(ref.slice(1, 3).object_joints["door_hinge"], [0.1, 0.2])
+    up = ref.resample(2 * ref.fps)
+    assert up.T == 9
+    np.testing.assert_allclose(up.object_joints["door_hinge"], np.linspace(0.0, 0.4, 9))
+    bad = ref.copy()
+    bad.object_joints = {"door_hinge": np.zeros(4)}
+    _assert_error(lambda: bad.validate(source="x.npz"), "x.npz: object_joints/door_hinge has shape (4,)",
+                  "expected (T,) = (5,)")
+    bad.object_joints = {"latch": np.array([0.0, np.nan, 0, 0, 0])}
+    _assert_error(lambda: bad.validate(), "object_joints/latch has NaN/inf (first at frame 1)")
