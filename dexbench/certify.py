@@ -97,12 +97,12 @@ def certified_task_id(task_id: str) -> str:
 
 # ---------------------------------------------------------------- one task
 class _Recorder:
-    """Wraps the oracle for `run_episode` and keeps the robot joints and the controls it
-    commanded at every control step (read from the env the oracle plans on)."""
+    """Wraps a witness (the oracle, or replay) for `run_episode` and keeps the robot joints and
+    the controls it commanded at every control step (read from the env)."""
 
     privileged = True
 
-    def __init__(self, policy: OraclePolicy) -> None:
+    def __init__(self, policy: Any) -> None:
         self.policy = policy
         self.qpos: list[np.ndarray] = []
         self.ctrl: list[np.ndarray] = []
@@ -125,8 +125,8 @@ class _Recorder:
         return {"qpos": np.asarray(self.qpos), "ctrl": np.asarray(self.ctrl)}
 
 
-def _episode(env: Any, policy: OraclePolicy, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
-    """One oracle episode through the evaluator's own `run_episode` (so the record is the one
+def _episode(env: Any, policy: Any, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One witness episode through the evaluator's own `run_episode` (so the record is the one
     ``dexbench evaluate --policy oracle`` gives), plus the trajectory arrays."""
     from dexbench.evaluation.episode import run_episode
 
@@ -158,12 +158,15 @@ def _certified_reference(env: Any, trajectory: dict[str, Any], meta: dict[str, A
 def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | None = None,
                  save: bool = True, index: bool = True,
                  env_kwargs: dict[str, Any] | None = None,
-                 budget_s: float | None = BUDGET_S) -> dict[str, Any]:
+                 budget_s: float | None = BUDGET_S, replay: bool = True) -> dict[str, Any]:
     """Certify one task (see the module docstring). Never raises for a task's own failure: the
     certificate then has ``certified: False`` and ``error``. ``save`` writes the certified
     reference; ``index`` also rewrites the folder's index (one writer at a time). ``env_kwargs``
     go to ``gym.make`` (e.g. ``{"start": "nominal"}``). No attempt starts once ``budget_s``
-    seconds have passed (None: no budget); ``over_budget`` says whether the task took longer."""
+    seconds have passed (None: no budget); ``over_budget`` says whether the task took longer.
+    ``replay``: open-loop replay of the reference is tried after the first oracle attempt (a
+    non-teleporting policy that passes the task is a witness too); ``attempts`` counts the
+    oracle's seeds only."""
     import gymnasium as gym
 
     import dexbench.registry  # noqa: F401 - registers the ids
@@ -177,29 +180,14 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
         env = gym.make(task_id, **dict(env_kwargs or {})).unwrapped
         cert["object_asset"] = [o.source for o in env.task.objects]
         cert["fingerprint"] = env.fingerprint
-        best = None
-        for a in range(attempts):
-            if a and budget_s is not None and time.perf_counter() - t0 >= budget_s:
-                break
-            seed = settings.seed + a
-            policy = OraclePolicy(settings, seed=seed)
-            record, trajectory = _episode(env, policy, seed=0)
-            if a == 0:  # = `dexbench evaluate --policy oracle`'s episode (seed 0)
-                cert["first_record"] = record
-            cert["attempts"].append({"seed": seed, "success": record["metrics"]["success"],
-                                     "wall_time_s": record["wall_time_s"],
-                                     "terminated_reason": record["terminated_reason"]})
-            score = (record["metrics"]["success"], -record["metrics"].get("E_o_cm", math.inf))
-            if best is None or score > best[0]:
-                best = (score, record, trajectory, seed)
-            if record["metrics"]["success"] == 1.0:
-                break
-        _, record, trajectory, seed = best
-        cert.update(certified=record["metrics"]["success"] == 1.0, seed=seed,
+        best = _try_witnesses(env, settings, attempts, replay, t0, budget_s, cert)
+        _, record, trajectory, witness, seed = best
+        cert.update(certified=record["metrics"]["success"] == 1.0, seed=seed, witness=witness,
                     metrics=record["metrics"], steps=record["steps"])
         # A success ends the loop, so the env's episode record is the certified episode's.
         if cert["certified"] and save and tid.family in REFERENCE_FAMILIES:
             meta = {"source": CERTIFIED, "certified_from": task_id, "oracle_seed": seed,
+                    "witness": witness,
                     "oracle_settings": settings.to_dict(), "object_asset": cert["object_asset"],
                     "object_mesh": env.object_mesh}
             cert["reference"] = str(save_certified(env, trajectory, meta))
@@ -213,6 +201,39 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
     cert["env_kwargs"] = dict(env_kwargs or {})
     cert["over_budget"] = budget_s is not None and cert["wall_time_s"] > budget_s
     return cert
+
+
+def _witness_order(settings: OracleSettings, attempts: int, replay: bool) -> list[tuple[str, Any]]:
+    """(witness, oracle seed) in the order they are tried: the oracle's first seed (the episode
+    ``dexbench evaluate --policy oracle`` gives), replay, then the oracle's other seeds."""
+    order = [("oracle", settings.seed)] + ([("replay", None)] if replay else [])
+    return order + [("oracle", settings.seed + a) for a in range(1, attempts)]
+
+
+def _try_witnesses(env: Any, settings: OracleSettings, attempts: int, replay: bool, t0: float,
+                   budget_s: float | None, cert: dict[str, Any]) -> tuple:
+    """Run witnesses until one passes the task (or the budget is spent); each attempt goes into
+    ``cert["attempts"]``. Returns the best: (score, record, trajectory, witness, seed)."""
+    from dexbench.policies.baselines import ReplayPolicy
+
+    best = None
+    for i, (witness, seed) in enumerate(_witness_order(settings, attempts, replay)):
+        if i and budget_s is not None and time.perf_counter() - t0 >= budget_s:
+            break
+        policy = OraclePolicy(settings, seed=seed) if witness == "oracle" else ReplayPolicy()
+        record, trajectory = _episode(env, policy, seed=0)
+        if i == 0:  # = `dexbench evaluate --policy oracle`'s episode (seed 0)
+            cert["first_record"] = record
+        cert["attempts"].append({"witness": witness, "seed": seed,
+                                 "success": record["metrics"]["success"],
+                                 "wall_time_s": record["wall_time_s"],
+                                 "terminated_reason": record["terminated_reason"]})
+        score = (record["metrics"]["success"], -record["metrics"].get("E_o_cm", math.inf))
+        if best is None or score > best[0]:
+            best = (score, record, trajectory, witness, seed)
+        if record["metrics"]["success"] == 1.0:
+            break
+    return best
 
 
 def save_certified(env: Any, trajectory: dict[str, Any], meta: dict[str, Any]) -> Path:
@@ -364,7 +385,10 @@ def publish(name: str, certificates: Iterable[dict[str, Any]], path: Path | None
         tasks[cert["task_id"]] = {
             "certified": bool(cert.get("certified")),
             "seed": cert.get("seed"),
+            "witness": cert.get("witness"),
             "attempts": len(cert.get("attempts", [])),
+            "env_kwargs": cert.get("env_kwargs", {}),
+            "over_budget": cert.get("over_budget"),
             "wall_time_s": round(float(cert.get("wall_time_s", math.nan)), 1),
             "object_asset": cert.get("object_asset"),
             "fingerprint": cert.get("fingerprint"),

@@ -297,7 +297,32 @@ def test_no_attempt_starts_after_the_budget(monkeypatch):
     assert len(seen) == len(cert["attempts"]) == 1 and cert["over_budget"] is True
     assert cert["env_kwargs"] == {"start": "nominal"} and cert["certified"] is False
     cert = cert_mod.certify_task(TASK, attempts=3, save=False, budget_s=None)
-    assert len(cert["attempts"]) == 3 and cert["over_budget"] is False
+    assert [a["witness"] for a in cert["attempts"]] == ["oracle", "replay", "oracle", "oracle"]
+    assert [a["seed"] for a in cert["attempts"]] == [0, None, 1, 2]
+    assert cert["over_budget"] is False
+    cert = cert_mod.certify_task(TASK, attempts=2, save=False, budget_s=None, replay=False)
+    assert [a["witness"] for a in cert["attempts"]] == ["oracle", "oracle"]
+
+
+def test_replay_is_a_witness_when_it_passes():
+    """The built-in mustard's replay relocates it from the nominal start: after a failed first
+    oracle attempt, replay certifies the task, and its certified reference replays it."""
+    calls = []
+
+    def oracle_fails_replay_runs(env, policy, seed):
+        calls.append(type(policy).__name__)
+        if isinstance(policy, OraclePolicy):
+            return {"metrics": {"success": 0.0, "E_o_cm": 9.0}, "wall_time_s": 0.0, "steps": 1,
+                    "terminated_reason": "horizon"}, {}
+        return real_episode(env, policy, seed)
+
+    real_episode = cert_mod._episode
+    import unittest.mock
+
+    with unittest.mock.patch.object(cert_mod, "_episode", oracle_fails_replay_runs):
+        cert = cert_mod.certify_task(TASK, attempts=3, save=False, env_kwargs={"start": "nominal"})
+    assert calls == ["OraclePolicy", "ReplayPolicy"]
+    assert cert["certified"] is True and cert["witness"] == "replay" and cert["seed"] is None
 
 
 def test_the_oracle_split_is_subjects_01_03_for_tuning_and_04_08_held_out():

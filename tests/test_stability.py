@@ -5,7 +5,7 @@ when the data root is there) gets `EPISODES_PER_PAIR` episodes: `TASKS_PER_PAIR`
 each reset on seeds 0, 1, …, then stepped with ``rng.uniform(low, high)`` actions until the
 episode ends by its own rules. Any MuJoCo bad-state warning (``BADQACC``/``BADQPOS``/``BADQVEL``,
 which `DexEnv` reports as ``info["physics_error"]``) fails the test. With every hand and the
-data root that is (45 built-in + 8 DexYCB) pairs × 12 = 636 episodes (about 90 s on one core).
+data root that is (45 built-in + 8 DexYCB + 1 door) pairs: 642 episodes (about 90 s on one core).
 The cause of the blow-ups this guards against, and the fix, are in benchmarks/stability/README.md.
 """
 
@@ -39,6 +39,8 @@ def _sample(hand: str) -> dict[tuple[str, str], list[str]]:
             pairs[e.task.family, "builtin"].append(e.id)
         elif e.source == "dexycb" and e.task.family == "Relocate":  # DexYCB-derived, any hand
             pairs[e.task.family, "dexycb"].append(e.id)
+        elif e.task.family == "Articulate":  # TCDM's door: data only
+            pairs[e.task.family, e.source].append(e.id)
     rng = np.random.default_rng(16)
     return {k: sorted(rng.choice(sorted(v), size=min(TASKS_PER_PAIR, len(v)), replace=False))
             for k, v in sorted(pairs.items())}
