@@ -158,15 +158,19 @@ def _certified_reference(env: Any, trajectory: dict[str, Any], meta: dict[str, A
 def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | None = None,
                  save: bool = True, index: bool = True,
                  env_kwargs: dict[str, Any] | None = None,
-                 budget_s: float | None = BUDGET_S, replay: bool = True) -> dict[str, Any]:
+                 budget_s: float | None = BUDGET_S, replay: bool = True,
+                 start_seeds: Sequence[int] = (0,)) -> dict[str, Any]:
     """Certify one task (see the module docstring). Never raises for a task's own failure: the
     certificate then has ``certified: False`` and ``error``. ``save`` writes the certified
     reference; ``index`` also rewrites the folder's index (one writer at a time). ``env_kwargs``
-    go to ``gym.make`` (e.g. ``{"start": "nominal"}``). No attempt starts once ``budget_s``
-    seconds have passed (None: no budget); ``over_budget`` says whether the task took longer.
-    ``replay``: open-loop replay of the reference is tried after the first oracle attempt (a
+    go to ``gym.make`` (e.g. ``{"start": "nominal"}``).
+
+    Each of ``start_seeds`` (the episode seeds: the suite's start draws) gets its own witnesses
+    and budget: no attempt starts once ``budget_s`` seconds of that seed have passed (None: no
+    budget). ``replay``: open-loop replay is tried after the first oracle attempt (a
     non-teleporting policy that passes the task is a witness too); ``attempts`` counts the
-    oracle's seeds only."""
+    oracle's seeds. The task is *witnessed* when at least 2 of 3 start seeds pass (k of n in
+    general: k ≥ 2n/3); ``certified`` and the certified reference are the first start seed's."""
     import gymnasium as gym
 
     import dexbench.registry  # noqa: F401 - registers the ids
@@ -174,33 +178,61 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
     settings = settings or OracleSettings()
     t0 = time.perf_counter()
     cert: dict[str, Any] = {"task_id": task_id, "certified": False, "attempts": [],
-                            "settings": settings.to_dict(), "error": None}
+                            "settings": settings.to_dict(), "error": None, "start_seeds": []}
     try:
-        tid = parse_task_id(task_id)
         env = gym.make(task_id, **dict(env_kwargs or {})).unwrapped
         cert["object_asset"] = [o.source for o in env.task.objects]
         cert["fingerprint"] = env.fingerprint
-        best = _try_witnesses(env, settings, attempts, replay, t0, budget_s, cert)
-        _, record, trajectory, witness, seed = best
-        cert.update(certified=record["metrics"]["success"] == 1.0, seed=seed, witness=witness,
-                    metrics=record["metrics"], steps=record["steps"])
-        # A success ends the loop, so the env's episode record is the certified episode's.
-        if cert["certified"] and save and tid.family in REFERENCE_FAMILIES:
-            meta = {"source": CERTIFIED, "certified_from": task_id, "oracle_seed": seed,
-                    "witness": witness,
-                    "oracle_settings": settings.to_dict(), "object_asset": cert["object_asset"],
-                    "object_mesh": env.object_mesh}
-            cert["reference"] = str(save_certified(env, trajectory, meta))
-            cert["certified_task_id"] = certified_task_id(task_id)
-            if index:
-                index_certified()
+        for i, start_seed in enumerate(start_seeds):
+            row = _certify_start_seed(env, settings, attempts, replay, budget_s, start_seed, cert)
+            if i == 0:
+                cert.update({k: row[k] for k in ("certified", "seed", "witness", "metrics", "steps")})
+                cert["attempts"] = row["attempts"]
+                # A success ends the seed's loop: the env's episode record is the certified one's.
+                if cert["certified"] and save:
+                    _save_reference(env, row, settings, cert, index)
         env.close()
     except Exception as exc:  # noqa: BLE001 - a broken task is a failed certificate, not a crash
         cert["error"] = f"{type(exc).__name__}: {exc}"
+    k, n = sum(r["certified"] for r in cert["start_seeds"]), len(cert["start_seeds"])
+    cert.update(witnessed_k=k, witnessed_n=n, witnessed=n > 0 and 3 * k >= 2 * n)
     cert["wall_time_s"] = time.perf_counter() - t0
     cert["env_kwargs"] = dict(env_kwargs or {})
-    cert["over_budget"] = budget_s is not None and cert["wall_time_s"] > budget_s
+    cert["over_budget"] = any(r["over_budget"] for r in cert["start_seeds"])
     return cert
+
+
+def _certify_start_seed(env: Any, settings: OracleSettings, attempts: int, replay: bool,
+                        budget_s: float | None, start_seed: int,
+                        cert: dict[str, Any]) -> dict[str, Any]:
+    """The witnesses of one start seed; its row is appended to ``cert["start_seeds"]`` (the
+    trajectory, for the certified reference, stays out of it)."""
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {"start_seed": start_seed, "attempts": []}
+    _, record, trajectory, witness, seed = _try_witnesses(
+        env, settings, attempts, replay, t0, budget_s, row, start_seed,
+        first=cert if not cert["start_seeds"] else None)
+    wall = time.perf_counter() - t0
+    row.update(certified=record["metrics"]["success"] == 1.0, seed=seed, witness=witness,
+               metrics=record["metrics"], steps=record["steps"], wall_time_s=round(wall, 1),
+               over_budget=budget_s is not None and wall > budget_s)
+    cert["start_seeds"].append(row)
+    return {**row, "trajectory": trajectory}
+
+
+def _save_reference(env: Any, row: dict[str, Any], settings: OracleSettings,
+                    cert: dict[str, Any], index: bool) -> None:
+    """Save the certified reference of the episode just run (Relocate and Track only)."""
+    task_id = cert["task_id"]
+    if parse_task_id(task_id).family not in REFERENCE_FAMILIES:
+        return
+    meta = {"source": CERTIFIED, "certified_from": task_id, "oracle_seed": row["seed"],
+            "witness": row["witness"], "oracle_settings": settings.to_dict(),
+            "object_asset": cert["object_asset"], "object_mesh": env.object_mesh}
+    cert["reference"] = str(save_certified(env, row["trajectory"], meta))
+    cert["certified_task_id"] = certified_task_id(task_id)
+    if index:
+        index_certified()
 
 
 def _witness_order(settings: OracleSettings, attempts: int, replay: bool) -> list[tuple[str, Any]]:
@@ -211,9 +243,12 @@ def _witness_order(settings: OracleSettings, attempts: int, replay: bool) -> lis
 
 
 def _try_witnesses(env: Any, settings: OracleSettings, attempts: int, replay: bool, t0: float,
-                   budget_s: float | None, cert: dict[str, Any]) -> tuple:
-    """Run witnesses until one passes the task (or the budget is spent); each attempt goes into
-    ``cert["attempts"]``. Returns the best: (score, record, trajectory, witness, seed)."""
+                   budget_s: float | None, row: dict[str, Any], start_seed: int = 0,
+                   first: dict[str, Any] | None = None) -> tuple:
+    """Run witnesses on the episode of ``start_seed`` until one passes the task (or the budget
+    is spent); each attempt goes into ``row["attempts"]``, the first oracle record into
+    ``first["first_record"]`` when given. Returns the best: (score, record, trajectory,
+    witness, seed)."""
     from dexbench.policies.baselines import ReplayPolicy
 
     best = None
@@ -221,10 +256,10 @@ def _try_witnesses(env: Any, settings: OracleSettings, attempts: int, replay: bo
         if i and budget_s is not None and time.perf_counter() - t0 >= budget_s:
             break
         policy = OraclePolicy(settings, seed=seed) if witness == "oracle" else ReplayPolicy()
-        record, trajectory = _episode(env, policy, seed=0)
-        if i == 0:  # = `dexbench evaluate --policy oracle`'s episode (seed 0)
-            cert["first_record"] = record
-        cert["attempts"].append({"witness": witness, "seed": seed,
+        record, trajectory = _episode(env, policy, seed=start_seed)
+        if i == 0 and first is not None:  # = `dexbench evaluate --policy oracle`'s episode
+            first["first_record"] = record
+        row["attempts"].append({"witness": witness, "seed": seed,
                                  "success": record["metrics"]["success"],
                                  "wall_time_s": record["wall_time_s"],
                                  "terminated_reason": record["terminated_reason"]})
@@ -271,18 +306,19 @@ def read_log(path: Path) -> dict[str, dict[str, Any]]:
 
 
 def _worker(args: tuple) -> dict[str, Any]:
-    task_id, attempts, settings, env_kwargs, budget_s = args
+    task_id, attempts, settings, env_kwargs, budget_s, start_seeds = args
     return certify_task(task_id, attempts, OracleSettings(**settings), index=False,
-                        env_kwargs=env_kwargs, budget_s=budget_s)
+                        env_kwargs=env_kwargs, budget_s=budget_s, start_seeds=start_seeds)
 
 
 def certify(task_ids: Sequence[str], out: Path, attempts: int = 3,
             settings: OracleSettings | None = None, workers: int = 1, resume: bool = True,
             progress: Callable[[dict[str, Any]], None] | None = None,
             retry_failed: bool = False, env_kwargs: dict[str, Any] | None = None,
-            budget_s: float | None = BUDGET_S) -> dict[str, dict[str, Any]]:
+            budget_s: float | None = BUDGET_S,
+            start_seeds: Sequence[int] = (0,)) -> dict[str, dict[str, Any]]:
     """Certify ``task_ids``, appending each certificate to ``out/certificates.jsonl`` as it ends
-    (``env_kwargs`` and ``budget_s`` as in `certify_task`).
+    (``env_kwargs``, ``budget_s`` and ``start_seeds`` as in `certify_task`).
 
     With ``resume`` the tasks already in the log are skipped (``retry_failed``: but the ones not
     certified run again, e.g. with more ``attempts``); otherwise the log starts afresh.
@@ -312,7 +348,8 @@ def certify(task_ids: Sequence[str], out: Path, attempts: int = 3,
         if progress is not None:
             progress(_as_record(cert))
 
-    jobs = [(t, attempts, settings.to_dict(), dict(env_kwargs or {}), budget_s) for t in todo]
+    jobs = [(t, attempts, settings.to_dict(), dict(env_kwargs or {}), budget_s, tuple(start_seeds))
+            for t in todo]
     if workers <= 1:
         for job in jobs:
             finished(_worker(job))
@@ -386,6 +423,8 @@ def publish(name: str, certificates: Iterable[dict[str, Any]], path: Path | None
             "certified": bool(cert.get("certified")),
             "seed": cert.get("seed"),
             "witness": cert.get("witness"),
+            "witnessed": f"{cert.get('witnessed_k', int(bool(cert.get('certified'))))}/"
+                         f"{cert.get('witnessed_n', 1)}",
             "attempts": len(cert.get("attempts", [])),
             "env_kwargs": cert.get("env_kwargs", {}),
             "over_budget": cert.get("over_budget"),

@@ -151,7 +151,10 @@ def _add_certify(sub: Any) -> None:
     cert.add_argument("--nominal", action="store_true",
                       help="from the reference's nominal start (default: the suite's seed-0 start)")
     cert.add_argument("--budget", type=float, default=None, metavar="S",
-                      help="no new attempt after S seconds of a task (default 180)")
+                      help="no new attempt after S seconds of a task's start seed (default 180)")
+    cert.add_argument("--start-seeds", type=_positive_int, default=1, metavar="K",
+                      help="start seeds 0..K-1, each with its own attempts; a task is witnessed "
+                           "on at least 2 of 3 (default 1: seed 0)")
     cert.add_argument("--attempts", type=_positive_int, default=3,
                       help="oracle runs (seeds) per task until one succeeds (default 3)")
     cert.add_argument("--workers", type=_positive_int, default=1, metavar="N",
@@ -376,9 +379,13 @@ def _cmd_certify(args: argparse.Namespace) -> int:
                     resume=not args.fresh, progress=ConsoleProgress(),
                     retry_failed=args.retry_failed,
                     env_kwargs={"start": "nominal"} if args.nominal else None,
-                    budget_s=BUDGET_S if args.budget is None else args.budget)
+                    budget_s=BUDGET_S if args.budget is None else args.budget,
+                    start_seeds=tuple(range(args.start_seeds)))
     ok = sum(c["certified"] for c in certs.values())
     print(f"certified {ok} of {len(certs)} tasks; log: {out / 'certificates.jsonl'}")
+    if args.start_seeds > 1:
+        seen = sum(bool(c.get("witnessed")) for c in certs.values())
+        print(f"witnessed (2 of 3 start seeds, or k >= 2n/3) {seen} of {len(certs)} tasks")
     if args.publish:
         print(f"wrote {publish(name, certs.values(), args.publish)}")
     if args.json:

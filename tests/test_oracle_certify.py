@@ -339,3 +339,25 @@ def test_the_oracle_split_is_subjects_01_03_for_tuning_and_04_08_held_out():
     assert sorted(tuning + held) == sorted(load_suite("dexycb-relocate").tasks)
     with pytest.raises(DexBenchError, match="tuning.*held_out"):
         cert_mod.oracle_split_tasks("seen")
+
+
+def test_a_task_is_witnessed_on_two_of_three_start_seeds(monkeypatch):
+    """Each start seed gets its own witnesses; k of n is recorded, witnessed when k ≥ 2n/3."""
+    passes = {0: False, 1: True, 2: True}
+    seen = []
+
+    def episode(env, policy, seed):
+        seen.append(seed)
+        ok = passes[seed] and isinstance(policy, OraclePolicy)
+        return {"metrics": {"success": float(ok), "E_o_cm": 1.0}, "wall_time_s": 0.0, "steps": 1,
+                "terminated_reason": "horizon"}, {}
+
+    monkeypatch.setattr(cert_mod, "_episode", episode)
+    cert = cert_mod.certify_task(TASK, attempts=2, save=False, start_seeds=(0, 1, 2))
+    assert seen == [0, 0, 0, 1, 2]  # seed 0: oracle, replay, oracle; seeds 1, 2 pass at once
+    assert (cert["witnessed_k"], cert["witnessed_n"], cert["witnessed"]) == (2, 3, True)
+    assert cert["certified"] is False and len(cert["attempts"]) == 3
+    assert [r["certified"] for r in cert["start_seeds"]] == [False, True, True]
+    passes[1] = False
+    cert = cert_mod.certify_task(TASK, attempts=1, save=False, start_seeds=(0, 1, 2))
+    assert (cert["witnessed_k"], cert["witnessed"]) == (1, False)
