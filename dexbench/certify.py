@@ -228,7 +228,9 @@ def _save_reference(env: Any, row: dict[str, Any], settings: OracleSettings,
         return
     meta = {"source": CERTIFIED, "certified_from": task_id, "oracle_seed": row["seed"],
             "witness": row["witness"], "oracle_settings": settings.to_dict(),
-            "object_asset": cert["object_asset"], "object_mesh": env.object_mesh}
+            "object_asset": cert["object_asset"], "object_mesh": env.object_mesh,
+            # scored against the certified task's own (human) goal, not the oracle's end state
+            "human_goal": env.episode_goal.tolist()}
     cert["reference"] = str(save_certified(env, row["trajectory"], meta))
     cert["certified_task_id"] = certified_task_id(task_id)
     if index:

@@ -139,6 +139,9 @@ def test_certified_reference_replays_bit_for_bit(certified_home):
     assert certified.horizon == original.horizon
     rec = run_episode(certified, ReplayPolicy(), 0)
     assert rec["metrics"]["SR10"] == 1.0 and rec["metrics"]["E_o_cm"] == 0.0
+    # scored against the human demonstration's goal, not the oracle's own end state
+    np.testing.assert_array_equal(certified.goal, original.goal)
+    assert "human goal" not in certified.reference.meta and "human_goal" in certified.reference.meta
     a, b = original.episode_record(), certified.episode_record()
     assert np.array_equal(a.object_pos[1:], b.object_pos[1:])
     assert np.array_equal(a.keypoints, b.keypoints)

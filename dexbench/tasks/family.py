@@ -242,5 +242,9 @@ class Family:
         return max(ref.T - 1, ref.pregrasp_step + self.min_manipulation_steps)
 
     def goal(self, ref: Reference) -> np.ndarray:
-        """(K, 3) goal positions (m): the final reference object positions."""
+        """(K, 3) goal positions (m, world): the final reference object positions, or, for a
+        certified reference, the goal of the task it certifies (``meta["human_goal"]``: the
+        oracle's motion is the reference, the human demonstration's goal stays the target)."""
+        if "human_goal" in ref.meta:
+            return np.asarray(ref.meta["human_goal"], dtype=float).reshape(ref.object_pos.shape[1:])
         return ref.object_pos[-1].copy()

@@ -130,6 +130,9 @@ def cut_text(ref: Reference) -> str:
     """One line on a Relocate reference's cut (for the task card)."""
     info = ref.meta.get("relocate_cut")
     if info is None:
+        if "human_goal" in ref.meta:
+            return ("not cut: a certified episode (the oracle's motion is the reference; the goal "
+                    "is the certified task's, from the human demonstration)")
         return "not cut (a certified episode, or the whole-clip variant reference_cut=False)"
     if info["frame"] is None:
         return (f"FLAGGED: the object never rises {100 * RISE:.0f} cm (at most "
