@@ -24,9 +24,10 @@ HERE = Path(__file__).parent
 RUNS = HERE / "runs.jsonl"
 
 #: name → OracleSettings overrides. "v1" is the settings chosen before the split (on all 77
-#: references of dexycb-relocate-5, so on held-out subjects too).
+#: references of dexycb-relocate-5, so on held-out subjects too); "grasp5" won on the tuning
+#: sample and is `OracleSettings()` now.
 CONFIGS: dict[str, dict] = {
-    "v1": {},
+    "v1": {"w_grasp": 0.0},
     "grasp5": {"w_grasp": 5.0},
     "arm2x": {"arm_slide_sigma": 0.02, "arm_hinge_sigma": 0.1},
 }
@@ -73,14 +74,16 @@ def run(configs: list[str], tasks: list[str]) -> None:
             print(json.dumps(row), flush=True)
 
 
-def report() -> None:
+def report(configs: list[str]) -> None:
+    """The table over the tasks every one of ``configs`` has run."""
     rows = [json.loads(x) for x in RUNS.read_text().splitlines()] if RUNS.is_file() else []
+    rows = [r for r in rows if r["config"] in configs]
     common = set.intersection(*[{r["task_id"] for r in rows if r["config"] == c}
-                                for c in {r["config"] for r in rows}] or [set()])
+                                for c in configs] or [set()])
     print(f"{len(common)} tasks run under every config (nominal start, one planner seed)\n")
     print("| config | success (SR10, contact) | SR3 (contact) | E_o (cm) | s / task |")
     print("|---|---|---|---|---|")
-    for c in CONFIGS:
+    for c in configs:
         rs = [r for r in rows if r["config"] == c and r["task_id"] in common]
         if rs:
             print(f"| {c} | {_mean(rs, 'success'):.2f} | {_mean(rs, 'SR3_contact'):.2f} | "
@@ -99,7 +102,7 @@ if __name__ == "__main__":
     ap.add_argument("--report", action="store_true")
     a = ap.parse_args()
     if a.report:
-        report()
+        report(a.configs)
         sys.exit(0)
     run(a.configs, sample(a.per_object))
-    report()
+    report(a.configs)

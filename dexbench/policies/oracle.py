@@ -71,7 +71,8 @@ class OracleSettings:
     w_joint: float = 0.5  # per rad² (m²) of mean squared joint error
     w_flight: float = 5.0  # per fraction of physics steps in free flight
     w_tip: float = 20.0  # per m of mean keypoint error in the object frame (grasp shape)
-    w_grasp: float = 0.0  # per manipulation step without thumb + two other links on the object
+    w_grasp: float = 5.0  # per manipulation step without thumb + two other links on the object
+    # (5.0 chosen on the tuning split, docs/CERTIFY.md; v1 had 0.0)
     w_reg: float = 1.0  # per mean squared plan offset (fractions of the half control range)
     #: on references recorded in DexBench's physics (``meta["physical"]``, e.g. the built-in
     #: ones) the keypoints are commanded, not achieved, positions: track the object only —
