@@ -81,3 +81,31 @@ def test_tcdm_import_with_shared_data(data_root, tmp_path, capsys):
     rows = json.loads((out / "index.json").read_text())["references"]
     door = next(r for r in rows if r["file"] == "door_open.npz")  # the articulated door
     assert (door["object"], door["name"], door["source"]) == ("tcdm_door", "open", "tcdm_articulated")
+
+
+def test_unseen_dexycb_derived_files_import_and_run(data_root, tmp_path, monkeypatch, capsys):
+    """A DexYCB-derived (ViViDex-format) file of a subject and date DexBench has never seen,
+    imported from a folder outside the data root, registers as Relocate tasks and runs: the
+    importer reads the format, not the shared folder's list of files."""
+    import shutil
+
+    src = sorted((data_root / "dexycb_vividex" / "trajectories").glob("ycb-006_mustard_bottle-*"))[0]
+    folder = tmp_path / "unseen" / "trajectories"
+    folder.mkdir(parents=True)
+    name = "ycb-006_mustard_bottle-20211224-subject-09-20211224_101500.npz"
+    shutil.copy(src, folder / name)
+    out = tmp_path / "imported" / "vividex"
+    assert main(["data", "import", "vividex", str(folder.parent), "--out", str(out)]) == 0
+    assert "imported 1 references" in capsys.readouterr().out
+    monkeypatch.setenv("DEXBENCH_IMPORTED", str(tmp_path / "imported"))
+    monkeypatch.setenv("DEXBENCH_CACHE", str(tmp_path / "cache"))
+    (task,) = [e for e in list_tasks(family="Relocate", hand="adroit")
+               if e.task.reference == "s09_20211224_101500"]
+    assert task.subject == 9
+    register_all()
+    env = gym.make(task.id)
+    obs, info = env.reset(seed=0)
+    for a in env.unwrapped.reference_actions[1:6]:
+        obs, *_ = env.step(a)
+    assert np.isfinite(obs).all()
+    env.close()

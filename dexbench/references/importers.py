@@ -78,6 +78,8 @@ def import_references(fmt: str, path: Path, out: Path | None = None
             source = ARTICULATED_SOURCE if ref.meta.get("articulated") else SOURCE[fmt]
             row = {"file": re.sub(r"[^A-Za-z0-9_.-]", "_", stem) + ".npz",
                    "object": _object_short(ref.object_ids[0]), "name": safe, "source": source}
+            if isinstance(ref.meta.get("subject"), int):  # DexYCB: the suites split by subject
+                row["subject"] = ref.meta["subject"]
             file = ref.save(out / row["file"])
         except (DexBenchError, OSError, ValueError) as exc:
             failures.append((name, str(exc)))

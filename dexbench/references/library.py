@@ -138,13 +138,16 @@ def _index_entries(index: Path) -> list[ReferenceEntry]:
         if not all(_ID_PART.match(f) for f in fields[:3]):
             skip(index, f"row {i}: object, name and source must be letters, digits and _")
             continue
+        subject = row.get("subject")
         out.append(ReferenceEntry(fields[0], fields[1], fields[2], index.parent / fields[3],
+                                  subject=subject if type(subject) is int else None,
                                   imported=True))
     return out
 
 
 def write_index(folder: Path, rows: list[dict]) -> Path:
-    """Write ``folder/index.json`` listing imported references (file, object, name, source)."""
+    """Write ``folder/index.json`` listing imported references (file, object, name, source, and
+    the DexYCB subject where there is one)."""
     path = folder / INDEX_FILE
     tmp = path.with_name(f".{INDEX_FILE}.tmp")
     tmp.write_text(json.dumps({"format_version": 1, "references": rows}, indent=1) + "\n")
