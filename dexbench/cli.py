@@ -83,10 +83,18 @@ def _add_ablate(sub: Any) -> None:
     ab.add_argument("--rewards", nargs="+", required=True, metavar="SPEC",
                     help='reward specs, e.g. "position" "position+wrench_support"')
     ab.add_argument("--steps", type=_positive_int, default=20000, help="env steps per run")
-    ab.add_argument("--seeds", type=_positive_int, default=2, help="seeds per (task, reward)")
-    ab.add_argument("--eval-episodes", type=_positive_int, default=5)
+    ab.add_argument("--seeds", type=_positive_int, default=3,
+                    help="training seeds per (task, reward) (default 3)")
+    ab.add_argument("--eval-seeds", type=_positive_int, default=20,
+                    help="held-out evaluation start seeds per run (default 20)")
+    ab.add_argument("--curve-seeds", type=_positive_int, default=5,
+                    help="evaluation seeds per learning-curve point (default 5)")
     ab.add_argument("--eval-every", type=_positive_int, default=None,
                     help="steps between learning-curve evaluations (default steps/5)")
+    ab.add_argument("--num-envs", type=_positive_int, default=2,
+                    help="envs of the native vector env PPO trains on (default 2)")
+    ab.add_argument("--log-std-init", type=float, default=-1.5,
+                    help="the policy's initial log std (normalised actions; default -1.5)")
     ab.add_argument("--action-mode", choices=("absolute", "residual"), default="residual")
     ab.add_argument("--out", type=Path, default=Path("results/ablation"))
 
@@ -625,8 +633,8 @@ def _cmd_ablate(args: argparse.Namespace) -> int:
 
         tasks = normalise_task_ids(args.tasks)
     ablate(tasks, args.rewards, args.steps, list(range(args.seeds)), args.out,
-           eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-           action_mode=args.action_mode)
+           eval_every=args.eval_every, eval_seeds=args.eval_seeds, curve_seeds=args.curve_seeds,
+           action_mode=args.action_mode, num_envs=args.num_envs, log_std_init=args.log_std_init)
     table, plot = write_report(args.out)
     print(table.read_text())
     print(f"wrote {table}" + (f" and {plot}" if plot else ""))

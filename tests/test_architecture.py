@@ -32,8 +32,8 @@ LAYERS = (
 #: helpers, one episode, the two sides of the worker backends, their transports, `evaluate`.
 EVALUATION_LAYERS = (
     ("summary", "provenance", "jsonio", "records", "deadline", "privilege", "task_ids", "progress",
-     "store"),
-    ("episode",),
+     "store", "ablation_stats"),
+    ("episode", "sb3_vec"),
     ("worker", "scheduler"),
     ("parallel", "ray_backend"),
     ("runner", "ablate", "fragility", "__init__"),

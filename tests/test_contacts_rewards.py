@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import gymnasium as gym
@@ -108,17 +109,58 @@ def test_every_module_is_finite_on_a_random_episode(task_id):
 
 
 @pytest.mark.slow
-def test_ablation_smoke(tmp_path):
-    """`dexbench ablate` end to end at CI size (needs the rl extra)."""
+def test_ablation_smoke(tmp_path, capsys):
+    """`dexbench ablate` end to end at CI size (needs the rl extra): the baseline, two rewards,
+    the vector-env training, held-out evaluation seeds, the two-level table, and resuming."""
     pytest.importorskip("stable_baselines3")
     from dexbench.cli import main
 
     out = tmp_path / "ablation"
-    assert main(["ablate", "--tasks", "DexBench/Relocate-mustard-v2", "--rewards", "position",
-                 "position+wrench_support", "--steps", "1024", "--seeds", "1", "--eval-episodes",
-                 "1", "--out", str(out)]) == 0
-    runs = (out / "runs.jsonl").read_text().splitlines()
-    assert len(runs) == 2
+    args = ["ablate", "--tasks", "DexBench/Relocate-mustard-v2", "--rewards", "position",
+            "position+wrench_support", "--steps", "512", "--seeds", "1", "--eval-seeds", "2",
+            "--curve-seeds", "1", "--out", str(out)]
+    assert main(args) == 0
+    runs = [json.loads(x) for x in (out / "runs.jsonl").read_text().splitlines()]
+    assert len(runs) == 2 and all(len(r["final"]) == 2 for r in runs)
+    assert [ep["seed"] for ep in runs[0]["final"]] == [0, 1] and runs[0]["curve"][0][0] == 0
+    base = [json.loads(x) for x in (out / "baseline.jsonl").read_text().splitlines()]
+    assert len(base) == 1 and len(base[0]["final"]) == 2
     table = (out / "table.md").read_text()
-    assert "`position+wrench_support`" in table and "Pearson" in table
+    assert "`position+wrench_support`" in table and "zero residual" in table and "n = " in table
+    assert "Spearman" in table
     assert (out / "curves.png").stat().st_size > 1000
+    assert "steps/s" in capsys.readouterr().out  # the progress line
+    assert main(args) == 0  # resuming trains nothing more
+    assert len((out / "runs.jsonl").read_text().splitlines()) == 2
+    assert main([*args[:-2], "--log-std-init", "-1", "--out", str(out)]) == 2
+    assert "other settings (log_std_init)" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_ablation_resumes_after_sigkill(tmp_path):
+    """A SIGKILLed `dexbench ablate` loses no finished run: the rerun trains only the rest."""
+    pytest.importorskip("stable_baselines3")
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "ablation"
+    cmd = [sys.executable, "-m", "dexbench", "ablate", "--tasks", "DexBench/Relocate-mustard-v2",
+           "--rewards", "position", "--steps", "512", "--seeds", "3", "--eval-seeds", "1",
+           "--curve-seeds", "1", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    runs = out / "runs.jsonl"
+    deadline = time.monotonic() + 600
+    while not (runs.is_file() and runs.read_text().count("\n") >= 1):
+        assert proc.poll() is None and time.monotonic() < deadline, "no run finished"
+        time.sleep(0.2)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    first = runs.read_text().splitlines()
+    assert 1 <= len(first) < 3
+    assert subprocess.run(cmd, capture_output=True, timeout=900).returncode == 0
+    lines = runs.read_text().splitlines()
+    assert lines[: len(first)] == first and len(lines) == 3
+    assert sorted(json.loads(x)["seed"] for x in lines) == [0, 1, 2]
