@@ -255,7 +255,8 @@ def _try_witnesses(env: Any, settings: OracleSettings, attempts: int, replay: bo
 
     best = None
     for i, (witness, seed) in enumerate(_witness_order(settings, attempts, replay)):
-        if i and budget_s is not None and time.perf_counter() - t0 >= budget_s:
+        # Replay (one open-loop episode, seconds) always runs; no oracle attempt after the budget.
+        if i and witness == "oracle" and budget_s is not None and time.perf_counter() - t0 >= budget_s:
             break
         policy = OraclePolicy(settings, seed=seed) if witness == "oracle" else ReplayPolicy()
         record, trajectory = _episode(env, policy, seed=start_seed)

@@ -297,7 +297,9 @@ def test_no_attempt_starts_after_the_budget(monkeypatch):
     monkeypatch.setattr(cert_mod, "_episode", failing_episode)
     cert = cert_mod.certify_task(TASK, attempts=3, save=False, budget_s=0.0,
                                  env_kwargs={"start": "nominal"})
-    assert len(seen) == len(cert["attempts"]) == 1 and cert["over_budget"] is True
+    # the first oracle attempt, then replay (one episode, budget or not), no other oracle seed
+    assert len(seen) == len(cert["attempts"]) == 2 and cert["over_budget"] is True
+    assert [a["witness"] for a in cert["attempts"]] == ["oracle", "replay"]
     assert cert["env_kwargs"] == {"start": "nominal"} and cert["certified"] is False
     cert = cert_mod.certify_task(TASK, attempts=3, save=False, budget_s=None)
     assert [a["witness"] for a in cert["attempts"]] == ["oracle", "replay", "oracle", "oracle"]
