@@ -216,10 +216,13 @@ def test_the_sharded_env_checks_actions_before_any_physics(sharded):
 
 
 def test_a_worker_error_or_death_is_named_in_the_parent():
+    import multiprocessing as mp
+
     from dexbench.errors import DexBenchError
 
     with pytest.raises(DexBenchError, match="reward"):
         gym.make_vec(TASK, num_envs=2, workers=2, reward="no_such_reward")
+    assert not [p for p in mp.active_children() if p.name.startswith("dexbench-vector")]
     v = gym.make_vec(TASK, num_envs=2, workers=2)
     v.reset(seed=0)
     v.unwrapped._procs[1].kill()

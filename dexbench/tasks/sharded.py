@@ -49,6 +49,7 @@ class ShardedVectorEnv(VectorEnv):
         self.shards = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
         ctx = _context()
         self._conns, self._procs = [], []
+        self._closed_workers = False
         for w, shard in enumerate(self.shards):
             parent, child = ctx.Pipe()
             p = ctx.Process(target=_worker_main, name=f"dexbench-vector-{w}", daemon=True,
@@ -57,11 +58,14 @@ class ShardedVectorEnv(VectorEnv):
             child.close()
             self._conns.append(parent)
             self._procs.append(p)
-        spaces = [self._receive(w, START_TIMEOUT_S) for w in range(len(self.shards))]
+        try:
+            spaces = [self._receive(w, START_TIMEOUT_S) for w in range(len(self.shards))]
+        except BaseException:
+            self.close_extras()  # the other workers too: nothing is left running
+            raise
         self.single_observation_space, self.single_action_space = spaces[0]
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self._closed_workers = False
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
