@@ -220,9 +220,10 @@ def test_a_worker_error_or_death_is_named_in_the_parent():
 
     from dexbench.errors import DexBenchError
 
+    before = set(mp.active_children())  # other tests' vector envs may be open
     with pytest.raises(DexBenchError, match="reward"):
         gym.make_vec(TASK, num_envs=2, workers=2, reward="no_such_reward")
-    assert not [p for p in mp.active_children() if p.name.startswith("dexbench-vector")]
+    assert set(mp.active_children()) <= before, "a worker was left running"
     v = gym.make_vec(TASK, num_envs=2, workers=2)
     v.reset(seed=0)
     v.unwrapped._procs[1].kill()
