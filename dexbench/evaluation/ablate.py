@@ -59,12 +59,12 @@ class RewardProbe:
 
     def reset(self) -> None:
         self.returns[:] = 0.0
-        ctx = self.env.unwrapped._last_ctx
+        ctx = self.env.unwrapped.state
         for r in self.rewards:
             r.reset(ctx)
 
     def step(self) -> None:
-        ctx = self.env.unwrapped._last_ctx
+        ctx = self.env.unwrapped.state
         for i, r in enumerate(self.rewards):
             self.returns[i] += r(ctx)[0]
 
