@@ -166,11 +166,12 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
     go to ``gym.make`` (e.g. ``{"start": "nominal"}``).
 
     Each of ``start_seeds`` (the episode seeds: the suite's start draws) gets its own witnesses
-    and budget: no attempt starts once ``budget_s`` seconds of that seed have passed (None: no
-    budget). ``replay``: open-loop replay is tried after the first oracle attempt (a
-    non-teleporting policy that passes the task is a witness too); ``attempts`` counts the
-    oracle's seeds. The task is *witnessed* when at least 2 of 3 start seeds pass (k of n in
-    general: k ≥ 2n/3); ``certified`` and the certified reference are the first start seed's."""
+    and budget: no oracle attempt starts once ``budget_s`` seconds of that seed have passed
+    (None: no budget). ``replay``: open-loop replay (one episode) is tried after the first oracle
+    attempt, budget or not (a non-teleporting policy that passes the task is a witness too);
+    ``attempts`` counts the oracle's seeds. The task is *witnessed* when at least 2 of 3 start
+    seeds pass (k of n in general: k ≥ 2n/3); ``certified`` and the certified reference are the
+    first start seed's."""
     import gymnasium as gym
 
     import dexbench.registry  # noqa: F401 - registers the ids
