@@ -554,9 +554,6 @@ def test_an_imported_37_value_reference_from_elsewhere_is_a_task(tmp_path: Path,
     import json
 
     from dexbench.cli import main
-    from dexbench.registry import TASK_VERSION, list_tasks
-    from dexbench.task_id import TaskId
-    from dexbench.tasks.factory import make_env
 
     elsewhere = make_grab_root(tmp_path / "elsewhere")
     _box_mjcf(elsewhere, LID)
@@ -569,12 +566,22 @@ def test_an_imported_37_value_reference_from_elsewhere_is_a_task(tmp_path: Path,
     _box_mjcf(objects_only, LID)
     monkeypatch.setenv("DEXBENCH_DATA", str(objects_only))
     monkeypatch.setenv("DEXBENCH_IMPORTED", str(tmp_path / "imported"))
-    tid = str(TaskId("Track", "grab_box", "open", "adroit", TASK_VERSION))
+    _assert_track_task_runs("grab_box", "open", {"lid_hinge": 0.2})
+
+
+def _assert_track_task_runs(obj: str, name: str, object_dofs: dict[str, float]) -> None:
+    """The imported reference registers as a Track task that builds, steps, and keeps the
+    object's extra joint values."""
+    from dexbench.registry import TASK_VERSION, list_tasks
+    from dexbench.task_id import TaskId
+    from dexbench.tasks.factory import make_env
+
+    tid = str(TaskId("Track", obj, name, "adroit", TASK_VERSION))
     assert tid in {e.id for e in list_tasks(source="tcdm")}
     env = make_env(tid)
     env.reset(seed=0)
     obs, *_ = env.step(env.reference_actions[1])
-    assert np.isfinite(obs).all() and env.reference.meta["object_dofs"] == {"lid_hinge": 0.2}
+    assert np.isfinite(obs).all() and env.reference.meta["object_dofs"] == object_dofs
 
 
 def test_a_length_that_disagrees_with_the_mjcf_names_the_field_and_why(tmp_path: Path) -> None:
@@ -627,9 +634,6 @@ def _shared_hammer_with_a_claw(data_root: Path, tmp: Path, value: float) -> Path
 
 def test_a_shared_trajectory_with_a_37_dof_object_imports_and_its_task_builds(
         data_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from dexbench.registry import TASK_VERSION, list_tasks
-    from dexbench.task_id import TaskId
-    from dexbench.tasks.factory import make_env
 
     shared = _tcdm_root(data_root)
     path = _shared_hammer_with_a_claw(shared, tmp_path, 0.25)
@@ -641,12 +645,7 @@ def test_a_shared_trajectory_with_a_37_dof_object_imports_and_its_task_builds(
     assert ref.meta["s0_object_pos"] == orig.meta["s0_object_pos"]
     monkeypatch.setenv("DEXBENCH_DATA", str(tmp_path))
     monkeypatch.setenv("DEXBENCH_IMPORTED", "")
-    tid = str(TaskId("Track", "grab_hammer", "use1", "adroit", TASK_VERSION))
-    assert tid in {e.id for e in list_tasks(source="tcdm")}
-    env = make_env(tid)
-    env.reset(seed=0)
-    obs, *_ = env.step(env.reference_actions[1])
-    assert np.isfinite(obs).all() and env.reference.meta["object_dofs"] == {"claw_hinge": 0.25}
+    _assert_track_task_runs("grab_hammer", "use1", {"claw_hinge": 0.25})
 
 
 # ---------------------------------------------------------------------- the door's joints
