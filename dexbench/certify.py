@@ -159,7 +159,7 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
                  save: bool = True, index: bool = True,
                  env_kwargs: dict[str, Any] | None = None,
                  budget_s: float | None = BUDGET_S, replay: bool = True,
-                 start_seeds: Sequence[int] = (0,)) -> dict[str, Any]:
+                 start_seeds: Sequence[int] = (0,), oracle_first: bool = False) -> dict[str, Any]:
     """Certify one task (see the module docstring). Never raises for a task's own failure: the
     certificate then has ``certified: False`` and ``error``. ``save`` writes the certified
     reference; ``index`` also rewrites the folder's index (one writer at a time). ``env_kwargs``
@@ -167,11 +167,13 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
 
     Each of ``start_seeds`` (the episode seeds: the suite's start draws) gets its own witnesses
     and budget: no oracle attempt starts once ``budget_s`` seconds of that seed have passed
-    (None: no budget). ``replay``: open-loop replay (one episode) is tried after the first oracle
-    attempt, budget or not (a non-teleporting policy that passes the task is a witness too);
-    ``attempts`` counts the oracle's seeds. The task is *witnessed* when at least 2 of 3 start
-    seeds pass (k of n in general: k ≥ 2n/3); ``certified`` and the certified reference are the
-    first start seed's."""
+    (None: no budget). ``replay``: the open-loop witnesses (`replay`, then `follow`: one episode
+    each) are tried first, budget or not (a non-teleporting policy that passes the task is a
+    witness too); ``oracle_first`` puts the oracle's first seed before them (its episode is
+    `oracle_report`'s). ``attempts`` counts the oracle's seeds. The task is *witnessed* when at
+    least 2 of 3 start seeds pass (k of n in general: k ≥ 2n/3); once that is out of reach the
+    remaining start seeds are not run (``skipped_start_seeds``; they count in n as failed).
+    ``certified`` and the certified reference are the first start seed's."""
     import gymnasium as gym
 
     import dexbench.registry  # noqa: F401 - registers the ids
@@ -185,7 +187,12 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
         cert["object_asset"] = [o.source for o in env.task.objects]
         cert["fingerprint"] = env.fingerprint
         for i, start_seed in enumerate(start_seeds):
-            row = _certify_start_seed(env, settings, attempts, replay, budget_s, start_seed, cert)
+            passed = sum(r["certified"] for r in cert["start_seeds"])
+            if i and 3 * (passed + len(start_seeds) - i) < 2 * len(start_seeds):
+                cert["skipped_start_seeds"] = list(start_seeds[i:])  # 2 of 3 is out of reach
+                break
+            row = _certify_start_seed(env, settings, attempts, replay, budget_s, start_seed, cert,
+                                      oracle_first)
             if i == 0:
                 cert.update({k: row[k] for k in ("certified", "seed", "witness", "metrics", "steps")})
                 cert["attempts"] = row["attempts"]
@@ -195,7 +202,7 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
         env.close()
     except Exception as exc:  # noqa: BLE001 - a broken task is a failed certificate, not a crash
         cert["error"] = f"{type(exc).__name__}: {exc}"
-    k, n = sum(r["certified"] for r in cert["start_seeds"]), len(cert["start_seeds"])
+    k, n = sum(r["certified"] for r in cert["start_seeds"]), len(start_seeds)
     cert.update(witnessed_k=k, witnessed_n=n, witnessed=n > 0 and 3 * k >= 2 * n)
     cert["wall_time_s"] = time.perf_counter() - t0
     cert["env_kwargs"] = dict(env_kwargs or {})
@@ -205,14 +212,14 @@ def certify_task(task_id: str, attempts: int = 3, settings: OracleSettings | Non
 
 def _certify_start_seed(env: Any, settings: OracleSettings, attempts: int, replay: bool,
                         budget_s: float | None, start_seed: int,
-                        cert: dict[str, Any]) -> dict[str, Any]:
+                        cert: dict[str, Any], oracle_first: bool = False) -> dict[str, Any]:
     """The witnesses of one start seed; its row is appended to ``cert["start_seeds"]`` (the
     trajectory, for the certified reference, stays out of it)."""
     t0 = time.perf_counter()
     row: dict[str, Any] = {"start_seed": start_seed, "attempts": []}
     _, record, trajectory, witness, seed = _try_witnesses(
         env, settings, attempts, replay, t0, budget_s, row, start_seed,
-        first=cert if not cert["start_seeds"] else None)
+        first=cert if not cert["start_seeds"] else None, oracle_first=oracle_first)
     wall = time.perf_counter() - t0
     row.update(certified=record["metrics"]["success"] == 1.0, seed=seed, witness=witness,
                metrics=record["metrics"], steps=record["steps"], wall_time_s=round(wall, 1),
@@ -238,31 +245,43 @@ def _save_reference(env: Any, row: dict[str, Any], settings: OracleSettings,
         index_certified()
 
 
-def _witness_order(settings: OracleSettings, attempts: int, replay: bool) -> list[tuple[str, Any]]:
-    """(witness, oracle seed) in the order they are tried: the oracle's first seed (the episode
-    ``dexbench evaluate --policy oracle`` gives), replay, then the oracle's other seeds."""
-    order = [("oracle", settings.seed)] + ([("replay", None)] if replay else [])
-    return order + [("oracle", settings.seed + a) for a in range(1, attempts)]
+def _witness_order(settings: OracleSettings, attempts: int, replay: bool,
+                   oracle_first: bool = False) -> list[tuple[str, Any]]:
+    """(witness, oracle seed) in the order they are tried: the open-loop witnesses (``replay``,
+    then ``follow``: replay adapted to the object's start; one episode each, seconds), then the
+    oracle's seeds. ``oracle_first``: the oracle's first seed leads (its episode is the one
+    ``dexbench evaluate --policy oracle`` gives, for ``--json``)."""
+    cheap = [("replay", None), ("follow", None)] if replay else []
+    oracle = [("oracle", settings.seed + a) for a in range(attempts)]
+    return oracle[:1] + cheap + oracle[1:] if oracle_first else cheap + oracle
+
+
+def _witness_policy(witness: str, settings: OracleSettings, seed: Any) -> Any:
+    from dexbench.policies.baselines import FollowReplayPolicy, ReplayPolicy
+
+    if witness == "oracle":
+        return OraclePolicy(settings, seed=seed)
+    return FollowReplayPolicy() if witness == "follow" else ReplayPolicy()
 
 
 def _try_witnesses(env: Any, settings: OracleSettings, attempts: int, replay: bool, t0: float,
                    budget_s: float | None, row: dict[str, Any], start_seed: int = 0,
-                   first: dict[str, Any] | None = None) -> tuple:
+                   first: dict[str, Any] | None = None, oracle_first: bool = False) -> tuple:
     """Run witnesses on the episode of ``start_seed`` until one passes the task (or the budget
     is spent); each attempt goes into ``row["attempts"]``, the first oracle record into
     ``first["first_record"]`` when given. Returns the best: (score, record, trajectory,
     witness, seed)."""
-    from dexbench.policies.baselines import ReplayPolicy
-
     best = None
-    for i, (witness, seed) in enumerate(_witness_order(settings, attempts, replay)):
-        # Replay (one open-loop episode, seconds) always runs; no oracle attempt after the budget.
-        if i and witness == "oracle" and budget_s is not None and time.perf_counter() - t0 >= budget_s:
+    for witness, seed in _witness_order(settings, attempts, replay, oracle_first):
+        # The open-loop witnesses always run; no oracle attempt starts after the budget (the
+        # first always does).
+        started = any(a["witness"] == "oracle" for a in row["attempts"])
+        if (witness == "oracle" and started and budget_s is not None
+                and time.perf_counter() - t0 >= budget_s):
             break
-        policy = OraclePolicy(settings, seed=seed) if witness == "oracle" else ReplayPolicy()
-        record, trajectory = _episode(env, policy, seed=start_seed)
-        if i == 0 and first is not None:  # = `dexbench evaluate --policy oracle`'s episode
-            first["first_record"] = record
+        record, trajectory = _episode(env, _witness_policy(witness, settings, seed), seed=start_seed)
+        if witness == "oracle" and not started and first is not None:
+            first["first_record"] = record  # = `dexbench evaluate --policy oracle`'s episode
         row["attempts"].append({"witness": witness, "seed": seed,
                                  "success": record["metrics"]["success"],
                                  "wall_time_s": record["wall_time_s"],
@@ -310,9 +329,10 @@ def read_log(path: Path) -> dict[str, dict[str, Any]]:
 
 
 def _worker(args: tuple) -> dict[str, Any]:
-    task_id, attempts, settings, env_kwargs, budget_s, start_seeds = args
+    task_id, attempts, settings, env_kwargs, budget_s, start_seeds, oracle_first = args
     return certify_task(task_id, attempts, OracleSettings(**settings), index=False,
-                        env_kwargs=env_kwargs, budget_s=budget_s, start_seeds=start_seeds)
+                        env_kwargs=env_kwargs, budget_s=budget_s, start_seeds=start_seeds,
+                        oracle_first=oracle_first)
 
 
 def certify(task_ids: Sequence[str], out: Path, attempts: int = 3,
@@ -320,9 +340,10 @@ def certify(task_ids: Sequence[str], out: Path, attempts: int = 3,
             progress: Callable[[dict[str, Any]], None] | None = None,
             retry_failed: bool = False, env_kwargs: dict[str, Any] | None = None,
             budget_s: float | None = BUDGET_S,
-            start_seeds: Sequence[int] = (0,)) -> dict[str, dict[str, Any]]:
+            start_seeds: Sequence[int] = (0,),
+            oracle_first: bool = False) -> dict[str, dict[str, Any]]:
     """Certify ``task_ids``, appending each certificate to ``out/certificates.jsonl`` as it ends
-    (``env_kwargs``, ``budget_s`` and ``start_seeds`` as in `certify_task`).
+    (``env_kwargs``, ``budget_s``, ``start_seeds`` and ``oracle_first`` as in `certify_task`).
 
     With ``resume`` the tasks already in the log are skipped (``retry_failed``: but the ones not
     certified run again, e.g. with more ``attempts``); otherwise the log starts afresh.
@@ -352,8 +373,8 @@ def certify(task_ids: Sequence[str], out: Path, attempts: int = 3,
         if progress is not None:
             progress(_as_record(cert))
 
-    jobs = [(t, attempts, settings.to_dict(), dict(env_kwargs or {}), budget_s, tuple(start_seeds))
-            for t in todo]
+    jobs = [(t, attempts, settings.to_dict(), dict(env_kwargs or {}), budget_s, tuple(start_seeds),
+             oracle_first) for t in todo]
     if workers <= 1:
         for job in jobs:
             finished(_worker(job))

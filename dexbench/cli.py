@@ -413,7 +413,7 @@ def _cmd_certify(args: argparse.Namespace) -> int:
                     retry_failed=args.retry_failed,
                     env_kwargs={"start": "nominal"} if args.nominal else None,
                     budget_s=BUDGET_S if args.budget is None else args.budget,
-                    start_seeds=tuple(range(args.start_seeds)))
+                    start_seeds=tuple(range(args.start_seeds)), oracle_first=bool(args.json))
     ok = sum(c["certified"] for c in certs.values())
     print(f"certified {ok} of {len(certs)} tasks; log: {out / 'certificates.jsonl'}")
     if args.start_seeds > 1:

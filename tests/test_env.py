@@ -241,3 +241,24 @@ def test_public_views_are_read_only_copies_of_this_episode():
         ref.goal[0, 0] = 1.0
     env.step(env.reference_actions[1])
     assert env.step_count == 1
+
+
+def test_follow_adapts_replay_to_the_object_start():
+    """`follow` (replay moved to where the object starts, then blended back to the goal) relocates
+    the built-in mustard from start seeds where plain replay misses it; from the nominal start it
+    is replay exactly."""
+    from dexbench.evaluation.episode import run_episode
+    from dexbench.policies.baselines import FollowReplayPolicy, ReplayPolicy
+
+    env = gym.make(TASK).unwrapped
+    for seed in (1, 2):  # shifted 3.4 / 2.4 cm and turned 0.4° / 7° (`env.start_draw`)
+        replay = run_episode(env, ReplayPolicy(), seed)["metrics"]
+        follow = run_episode(env, FollowReplayPolicy(), seed)["metrics"]
+        assert (replay["success"], follow["success"]) == (0.0, 1.0), seed
+    nominal = gym.make(TASK, start="nominal").unwrapped
+    nominal.reset(seed=0)
+    policy = FollowReplayPolicy()
+    policy.reset({"env": nominal})
+    np.testing.assert_array_equal(policy._actions, nominal.reference_actions)
+    with pytest.raises(RuntimeError, match="privileged"):
+        FollowReplayPolicy().reset({})

@@ -297,21 +297,27 @@ def test_no_attempt_starts_after_the_budget(monkeypatch):
     monkeypatch.setattr(cert_mod, "_episode", failing_episode)
     cert = cert_mod.certify_task(TASK, attempts=3, save=False, budget_s=0.0,
                                  env_kwargs={"start": "nominal"})
-    # the first oracle attempt, then replay (one episode, budget or not), no other oracle seed
-    assert len(seen) == len(cert["attempts"]) == 2 and cert["over_budget"] is True
-    assert [a["witness"] for a in cert["attempts"]] == ["oracle", "replay"]
+    # the open-loop witnesses (one episode each, budget or not), then the first oracle attempt,
+    # no other oracle seed
+    assert len(seen) == len(cert["attempts"]) == 3 and cert["over_budget"] is True
+    assert [a["witness"] for a in cert["attempts"]] == ["replay", "follow", "oracle"]
     assert cert["env_kwargs"] == {"start": "nominal"} and cert["certified"] is False
     cert = cert_mod.certify_task(TASK, attempts=3, save=False, budget_s=None)
-    assert [a["witness"] for a in cert["attempts"]] == ["oracle", "replay", "oracle", "oracle"]
-    assert [a["seed"] for a in cert["attempts"]] == [0, None, 1, 2]
+    assert [a["witness"] for a in cert["attempts"]] == ["replay", "follow", "oracle", "oracle",
+                                                         "oracle"]
+    assert [a["seed"] for a in cert["attempts"]] == [None, None, 0, 1, 2]
     assert cert["over_budget"] is False
     cert = cert_mod.certify_task(TASK, attempts=2, save=False, budget_s=None, replay=False)
     assert [a["witness"] for a in cert["attempts"]] == ["oracle", "oracle"]
+    # for `--json` (the oracle's report) the oracle's first seed leads, and its record is kept
+    cert = cert_mod.certify_task(TASK, attempts=2, save=False, budget_s=None, oracle_first=True)
+    assert [a["witness"] for a in cert["attempts"]] == ["oracle", "replay", "follow", "oracle"]
+    assert "first_record" in cert
 
 
 def test_replay_is_a_witness_when_it_passes():
-    """The built-in mustard's replay relocates it from the nominal start: after a failed first
-    oracle attempt, replay certifies the task, and its certified reference replays it."""
+    """The built-in mustard's replay relocates it from the nominal start: tried first (with the
+    oracle's report asked for: after a failed first oracle attempt), replay certifies the task."""
     calls = []
 
     def oracle_fails_replay_runs(env, policy, seed):
@@ -325,7 +331,8 @@ def test_replay_is_a_witness_when_it_passes():
     import unittest.mock
 
     with unittest.mock.patch.object(cert_mod, "_episode", oracle_fails_replay_runs):
-        cert = cert_mod.certify_task(TASK, attempts=3, save=False, env_kwargs={"start": "nominal"})
+        cert = cert_mod.certify_task(TASK, attempts=3, save=False, env_kwargs={"start": "nominal"},
+                                     oracle_first=True)
     assert calls == ["OraclePolicy", "ReplayPolicy"]
     assert cert["certified"] is True and cert["witness"] == "replay" and cert["seed"] is None
 
@@ -359,10 +366,15 @@ def test_a_task_is_witnessed_on_two_of_three_start_seeds(monkeypatch):
 
     monkeypatch.setattr(cert_mod, "_episode", episode)
     cert = cert_mod.certify_task(TASK, attempts=2, save=False, start_seeds=(0, 1, 2))
-    assert seen == [0, 0, 0, 1, 2]  # seed 0: oracle, replay, oracle; seeds 1, 2 pass at once
+    # seed 0: replay, follow, oracle, oracle; seeds 1, 2: replay, follow, then the oracle passes
+    assert seen == [0, 0, 0, 0, 1, 1, 1, 2, 2, 2]
     assert (cert["witnessed_k"], cert["witnessed_n"], cert["witnessed"]) == (2, 3, True)
-    assert cert["certified"] is False and len(cert["attempts"]) == 3
+    assert cert["certified"] is False and len(cert["attempts"]) == 4
     assert [r["certified"] for r in cert["start_seeds"]] == [False, True, True]
     passes[1] = False
+    seen.clear()
     cert = cert_mod.certify_task(TASK, attempts=1, save=False, start_seeds=(0, 1, 2))
-    assert (cert["witnessed_k"], cert["witnessed"]) == (1, False)
+    # seeds 0 and 1 fail: 2 of 3 is out of reach, so seed 2 is not run (and counts as failed)
+    assert seen == [0, 0, 0, 1, 1, 1] and cert["skipped_start_seeds"] == [2]
+    assert cert["witnessed_n"] == 3
+    assert (cert["witnessed_k"], cert["witnessed"]) == (0, False)

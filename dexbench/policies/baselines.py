@@ -1,4 +1,5 @@
-"""Baseline policies: zero (mid-range targets), seeded uniform random, and reference replay.
+"""Baseline policies: zero (mid-range targets), seeded uniform random, reference replay, and
+replay adapted to the object's start (``follow``, privileged).
 
 A policy is any object with ``act(obs) -> action`` and, optionally, ``reset(task_info)``, which
 the evaluator calls at the start of every episode (see `dexbench.policies.Policy`).
@@ -106,6 +107,30 @@ class HoldPolicy(ReplayPolicy):
         return self._actions[0].copy()
 
 
+class FollowReplayPolicy(ReplayPolicy):
+    """Open-loop replay of the reference adapted to the episode's object start
+    (`dexbench.policies.oracle.follow_object_start`: the hand reaches and grasps where the
+    object was placed, then blends back to carry it to the unmoved goal). A scripted expert with
+    no feedback and no teleporting: privileged only because it reads the start draw from the
+    simulator (``env.start_draw``) instead of estimating it from the first observation. Without
+    a single perturbed object (or on a hand without a virtual mount) it is plain replay."""
+
+    privileged = True
+
+    def reset(self, task_info: dict[str, Any]) -> None:
+        """Adapt this episode's reference to where its object starts (needs ``task_info['env']``)."""
+        from dexbench.policies.oracle import follow_object_start
+
+        env = task_info.get("env")
+        if env is None:
+            raise RuntimeError("the follow policy is privileged: it needs task_info['env'] (the "
+                               "DexEnv), which the evaluator passes to in-process policies with "
+                               "privileged = True; it cannot run behind a policy server")
+        ref = follow_object_start(env, env.episode_reference())
+        self._actions = np.asarray(ref.actions, dtype=np.float32)
+        self._step = 0
+
+
 class ReferenceOracle(ReplayPolicy):
     """Replay plus teleporting the objects along their reference after every step (the
     environment does it: ``env_kwargs``). Tracking metrics must be perfect — ADD-AUC 1.0 — so it
@@ -121,5 +146,5 @@ def _oracle() -> type:
 
 
 BASELINES: dict[str, type] = {"zero": ZeroPolicy, "random": RandomPolicy, "replay": ReplayPolicy,
-                              "hold": HoldPolicy,
+                              "follow": FollowReplayPolicy, "hold": HoldPolicy,
                               "reference": ReferenceOracle, "oracle": _oracle()}
