@@ -262,3 +262,16 @@ def test_follow_adapts_replay_to_the_object_start():
     np.testing.assert_array_equal(policy._actions, nominal.reference_actions)
     with pytest.raises(RuntimeError, match="privileged"):
         FollowReplayPolicy().reset({})
+
+
+def test_follow_moves_each_hand_with_its_own_object():
+    """Bimanual carry (two objects, each perturbed on its own): each hand follows its object, so
+    `follow` carries the sugar boxes from start seeds where replay loses them."""
+    from dexbench.evaluation.episode import run_episode
+    from dexbench.policies.baselines import FollowReplayPolicy, ReplayPolicy
+
+    env = gym.make("DexBench/Bimanual-sugar_box-carry-adroit-v2").unwrapped
+    for seed in (1, 2):
+        replay = run_episode(env, ReplayPolicy(), seed)["metrics"]
+        follow = run_episode(env, FollowReplayPolicy(), seed)["metrics"]
+        assert (replay["success"], follow["success"]) == (0.0, 1.0), seed

@@ -109,25 +109,25 @@ class HoldPolicy(ReplayPolicy):
 
 class FollowReplayPolicy(ReplayPolicy):
     """Open-loop replay of the reference adapted to the episode's object start
-    (`dexbench.policies.oracle.follow_object_start`: the hand reaches and grasps where the
-    object was placed, then blends back to carry it to the unmoved goal). A scripted expert with
+    (`dexbench.policies.oracle.follow_actions`: the hand reaches and grasps where the object was
+    placed, then blends back to carry it to the unmoved goal; with one object per hand, each
+    hand follows its own). A scripted expert with
     no feedback and no teleporting: privileged only because it reads the start draw from the
     simulator (``env.start_draw``) instead of estimating it from the first observation. Without
-    a single perturbed object (or on a hand without a virtual mount) it is plain replay."""
+    a perturbed object (or on a hand without a virtual mount) it is plain replay."""
 
     privileged = True
 
     def reset(self, task_info: dict[str, Any]) -> None:
         """Adapt this episode's reference to where its object starts (needs ``task_info['env']``)."""
-        from dexbench.policies.oracle import follow_object_start
+        from dexbench.policies.oracle import follow_actions
 
         env = task_info.get("env")
         if env is None:
             raise RuntimeError("the follow policy is privileged: it needs task_info['env'] (the "
                                "DexEnv), which the evaluator passes to in-process policies with "
                                "privileged = True; it cannot run behind a policy server")
-        ref = follow_object_start(env, env.episode_reference())
-        self._actions = np.asarray(ref.actions, dtype=np.float32)
+        self._actions = follow_actions(env)
         self._step = 0
 
 

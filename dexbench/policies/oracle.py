@@ -158,6 +158,45 @@ def follow_object_start(env: Any, ref: Any) -> Any:
                    actions=((1.0 - blend) * moved.actions + blend * ref.actions).astype(np.float32))
 
 
+def follow_actions(env: Any) -> np.ndarray:
+    """(horizon + 1, nu) float32 open-loop actions that replay this episode's reference adapted to
+    where its objects start (the `follow` baseline). One perturbed object: the actions of
+    `follow_object_start`. Several (Bimanual carry: one object per hand): each object's hand —
+    the virtual mount whose pivot is nearest the object when its reference starts to move — is
+    moved by that object's start motion (ψ_k, s_k), blended back as (1 − w) · moved + w · reference
+    with w rising from 0 at that frame (or the pre-grasp's end, if later) to 1 where the object's
+    reference reaches its final position; the other actuators replay the reference."""
+    from dexbench.tasks import starts
+
+    draw = env.start_draw
+    yaws = draw.get("object_yaw") or []
+    if len(yaws) <= 1 or draw.get("fallback"):
+        return np.asarray(follow_object_start(env, env.episode_reference()).actions, np.float32)
+    try:
+        mounts = starts.find_mounts(env.model, env.index.robot_qpos, env.index.robot_dof)
+    except starts.NoMountError:
+        return np.asarray(env.reference_actions, np.float32)
+    cur = starts.current_reference(env)
+    pos, base = np.asarray(cur.object_pos), np.asarray(cur.actions, dtype=float)
+    acts, frames = base.copy(), np.arange(len(base))
+    p = int(np.flatnonzero(np.asarray(env.pregrasp_mask))[-1])
+    for k, yaw in enumerate(yaws):
+        moving = np.flatnonzero(np.linalg.norm(pos[:, k] - pos[0, k], axis=-1) > 0.01)
+        lift = int(moving[0]) if len(moving) else p
+        pivots = [mt.pivot + cur.qpos[lift, list(mt.slides)] @ mt.slide_axes.T for mt in mounts]
+        mount = mounts[int(np.argmin([np.linalg.norm(c - pos[lift, k]) for c in pivots]))]
+        g = starts.Rigid(float(yaw), (float(pos[0, k, 0]), float(pos[0, k, 1]), 0.0),
+                         (*(float(v) for v in draw["object_shift"][k]), 0.0))
+        moved = np.asarray(starts.moved_reference(env, cur, g, (mount,)).actions, dtype=float)
+        cols = np.any(moved != base, axis=0)  # the actuators of this hand's mount
+        begin = max(p, lift)
+        arrived = np.flatnonzero(np.linalg.norm(pos[:, k] - pos[-1, k], axis=-1) < 1e-3)
+        end = int(arrived[arrived > begin][0]) if (arrived > begin).any() else len(base) - 1
+        w = np.clip((frames - begin) / max(end - begin, 1), 0.0, 1.0)[:, None]
+        acts[:, cols] = (1.0 - w) * moved[:, cols] + w * base[:, cols]
+    return acts.astype(np.float32)
+
+
 class OraclePolicy:
     """Privileged MPPI tracker (see the module docstring). ``OraclePolicy(samples=64)`` etc.
     overrides `OracleSettings` fields."""
