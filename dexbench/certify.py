@@ -451,6 +451,11 @@ def publish(name: str, certificates: Iterable[dict[str, Any]], path: Path | None
             "witnessed": f"{cert.get('witnessed_k', int(bool(cert.get('certified'))))}/"
                          f"{cert.get('witnessed_n', 1)}",
             "attempts": len(cert.get("attempts", [])),
+            "start_seeds": [{"start_seed": r["start_seed"], "passed": bool(r["certified"]),
+                             "witness": r["witness"] if r["certified"] else None,
+                             "wall_time_s": r.get("wall_time_s")}
+                            for r in cert.get("start_seeds", [])],
+            "skipped_start_seeds": cert.get("skipped_start_seeds", []),
             "env_kwargs": cert.get("env_kwargs", {}),
             "over_budget": cert.get("over_budget"),
             "wall_time_s": round(float(cert.get("wall_time_s", math.nan)), 1),

@@ -339,7 +339,15 @@ def _start_rows(env: Any, task_id: str) -> list[tuple[str, str]]:
         "source") in starts.ANCHORED_SOURCES) else []
     rows.append(("suites", "left out of the suites: " + "; ".join(flags) if flags
                  else "eligible (reference not flagged)"))
+    rows += [(f"not in {name}", why) for name, why in _suite_removals(task_id)]
     return rows
+
+
+def _suite_removals(task_id: str) -> list[tuple[str, str]]:
+    """(suite, reason) for each suite that lists ``task_id`` as removed (e.g. no witness)."""
+    from dexbench.suites import load_suite, suite_names
+
+    return [(n, why) for n in suite_names() if (why := load_suite(n).removed.get(task_id))]
 
 
 def _fragility_text(task_id: str, fingerprint: str) -> str:
@@ -367,10 +375,16 @@ def _certificate_text(task_id: str, fingerprint: str | None = None) -> str:
     m = cert.get("metrics", {})
     margin = ", ".join(f"{k} {m[k]:.2f}" for k in ("final_distance_cm", "E_o_cm", "SR_o", "ADD_AUC")
                        if k in m)
-    verdict = "yes" if cert["certified"] else "NO: the oracle failed"
+    witness = cert.get("witness") or "oracle"
+    verdict = f"yes (witness: {witness})" if cert["certified"] else "NO: no witness passed"
+    seeds = (f"; witnessed on {cert['witnessed']} start seeds" if "/" in str(cert.get("witnessed"))
+             and len(cert.get("start_seeds") or []) + len(cert.get("skipped_start_seeds") or []) > 1
+             else "")
     assets = "/".join(cert.get("object_asset") or ["?"])
-    return (f"{verdict} — privileged oracle, seed {cert.get('seed')}, {cert['attempts']} "
-            f"attempt(s), {cert['wall_time_s']:.0f} s; {margin}; {assets} object mesh "
+    start = ("nominal start" if (cert.get("env_kwargs") or {}).get("start") == "nominal"
+             else "start seed 0")
+    return (f"{verdict} — {start}, oracle seed {cert.get('seed')}, {cert['attempts']} "
+            f"attempt(s), {cert['wall_time_s']:.0f} s{seeds}; {margin}; {assets} object mesh "
             f"({cert['published_in']})")
 
 

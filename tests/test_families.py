@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -9,7 +10,7 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
-from family_examples import DATA_FAMILIES, EXAMPLES, missing_data
+from family_examples import EXAMPLES, missing_data
 
 from dexbench.cli import main
 from dexbench.evaluation import evaluate
@@ -164,6 +165,40 @@ def test_suite_manifests_are_consistent():
     assert not set(five.splits["seen_subjects"]) & set(five.splits["unseen_subjects"])
 
 
+def test_default_keeps_only_witnessed_tasks():
+    """Every `default` task has a published witness on at least 2 of 3 start seeds; every candidate
+    it leaves out is in ``removed`` with its reason (issue "Every suite task provably solvable")."""
+    from dexbench.certificates import certificate_for, witnessed
+    from dexbench.suites import WITNESS_CERTIFICATES, load_suite, witnessed_only
+
+    suite = load_suite("default")
+    for t in suite.tasks:
+        k, n = witnessed(certificate_for(t))
+        assert n == 3 and k >= 2, t
+    assert not set(suite.tasks) & set(suite.removed)
+    assert all(len(why) > 20 for why in suite.removed.values())
+    kept, removed = witnessed_only(list(suite.tasks) + list(suite.removed),
+                                   WITNESS_CERTIFICATES["default"])
+    assert (sorted(kept), removed) == (sorted(suite.tasks), suite.removed)
+
+
+def test_witnessed_only_keeps_two_of_three_and_says_why(tmp_path):
+    from dexbench.suites import witnessed_only
+
+    doc = {"tasks": {"DexBench/Pour-mug-v2": {"witnessed": "1/3"},
+                     "DexBench/Relocate-mug-v2": {"witnessed": "2/3"}}}
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(doc))
+    ids = ["DexBench/Relocate-mug-v2", "DexBench/Pour-mug-v2", "DexBench/Grasp-mug-v2"]
+    kept, removed = witnessed_only(ids, path)
+    assert kept == ["DexBench/Relocate-mug-v2"]
+    assert removed["DexBench/Pour-mug-v2"].startswith("no witness on 2 of 3 start seeds (1/3")
+    assert "drops it" in removed["DexBench/Pour-mug-v2"]  # the family's documented effort
+    assert removed["DexBench/Grasp-mug-v2"].startswith("not certified yet")
+    path.write_text(json.dumps({**doc, "stale": "made before fingerprints"}))
+    assert witnessed_only(ids, path)[0] == []
+
+
 def test_default_suite_runs_on_a_fresh_machine():
     code = ("from dexbench.suites import load_suite, check_available; s = load_suite('default'); "
             "check_available(s, s.tasks); print(len(s.tasks), len({t.split('-')[0] for t in s.tasks}))")
@@ -171,8 +206,11 @@ def test_default_suite_runs_on_a_fresh_machine():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     n_tasks, n_families = map(int, out.stdout.split())
-    # every family but those whose only objects come with the shared data (TCDM's door)
-    assert n_families == len(set(RULES) - set(DATA_FAMILIES)) and n_tasks >= 40
+    # all of it registers without the data (the families without a witness are `removed`)
+    from dexbench.suites import load_suite
+
+    suite = load_suite("default")
+    assert (n_tasks, n_families) == (len(suite.tasks), len({t.split("-")[0] for t in suite.tasks}))
 
 
 def test_a_data_suite_without_data_says_how_to_get_it(monkeypatch):

@@ -22,3 +22,12 @@ def certificate_for(task_id: str, directory: Path | None = None) -> dict[str, An
         if entry is not None:
             return {**entry, "published_in": path.name, "stale": doc.get("stale")}
     return None
+
+
+def witnessed(entry: dict[str, Any] | None) -> tuple[int, int] | None:
+    """(k, n) of a published certificate's start-seed witnesses (``"witnessed": "k/n"``); None
+    when it has none or is stale."""
+    if not entry or entry.get("stale") or "/" not in str(entry.get("witnessed", "")):
+        return None
+    k, n = (int(v) for v in str(entry["witnessed"]).split("/"))
+    return k, n

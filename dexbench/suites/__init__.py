@@ -10,7 +10,9 @@ reference is flagged (`reference_flags`: a Relocate reference whose object never
 DexYCB-derived one whose object does not rest where it starts). ``splits`` names subsets
 (seen/unseen objects or subjects) as lists of ids. An optional ``"require_certified": true`` makes
 `check_available` refuse the suite unless every task has a published oracle certificate of
-success (`dexbench.certificates.certificate_for`).
+success (`dexbench.certificates.certificate_for`). ``removed`` (task id → reason) lists the
+candidates a suite leaves out and why: ``default`` keeps only tasks *witnessed* on at least 2 of
+3 start seeds (`WITNESS_CERTIFICATES`; issue "Every suite task provably solvable").
 `write_manifests` regenerates them from the registry (``python -m dexbench.suites --write``, with
 the shared data present; ``write_manifests(names=...)`` only the named ones); a changed task list,
 seed, episode count or start mode means a new suite ``version`` (docs/VERSIONING.md).
@@ -51,6 +53,8 @@ class Suite:
     notes: dict[str, str] = field(default_factory=dict)
     #: the start mode the seeds draw from (the tasks' default; `dexbench.tasks.starts`)
     start: str = "object"
+    #: candidate task id → why the suite leaves it out (e.g. no witness on 2 of 3 start seeds)
+    removed: dict[str, str] = field(default_factory=dict)
 
     @property
     def seeds(self) -> tuple[int, ...]:
@@ -82,7 +86,7 @@ def load_suite(name: str) -> Suite:
                  int(raw["seed"]), int(raw["episodes"]), tuple(raw["tasks"]),
                  {k: tuple(v) for k, v in raw.get("splits", {}).items()},
                  bool(raw.get("require_certified", False)), dict(raw.get("notes", {})),
-                 str(raw.get("start", "object")))
+                 str(raw.get("start", "object")), dict(raw.get("removed", {})))
 
 
 def check_available(suite: Suite, task_ids: tuple[str, ...]) -> None:
@@ -145,6 +149,19 @@ def _reference_flags(obj: str, reference: str, version: int) -> tuple[str | None
         env.close()
 
 
+def default_candidates() -> list[str]:
+    """What ``default`` draws from (before `witnessed_only`): built-in Relocate on Adroit on every
+    object whose reference rises 10 cm, every other built-in family on ViViDex's five objects;
+    Bimanual's ``adroit`` is the Adroit pair (adroit + adroit_left: no Menagerie model)."""
+    from dexbench.registry import list_tasks
+
+    families = ("Track", "Grasp", "Pour", "PlaceInside", "Bimanual", "Conveyor")
+    ids = [e.id for e in list_tasks(family="Relocate", source="builtin", hand="adroit")
+           if not reference_flags(e.id)]
+    return ids + [e.id for f in families for e in list_tasks(family=f, source="builtin")
+                  if e.task.hand == "adroit" and e.task.object in VIVIDEX_OBJECTS]
+
+
 def _manifests() -> list[dict]:
     """Every suite, computed from the registry (needs the shared data for the DexYCB/TCDM ones);
     tasks on flagged references (`reference_flags`) are left out."""
@@ -158,11 +175,7 @@ def _manifests() -> list[dict]:
         return [e.id for e in ok(list_tasks(**kw))]
 
     dex = ok(list_tasks(family="Relocate", source="dexycb", hand="adroit"))
-    builtin_families = ("Relocate", "Track", "Grasp", "Pour", "PlaceInside", "Bimanual", "Conveyor")
-    default = [e.id for e in ok(list_tasks(family="Relocate", source="builtin", hand="adroit"))]
-    # Bimanual's "adroit" is the Adroit pair (adroit + adroit_left): no Menagerie model needed.
-    default += [e.id for f in builtin_families[1:] for e in list_tasks(family=f, source="builtin")
-                if e.task.hand == "adroit" and e.task.object in VIVIDEX_OBJECTS]
+    default, default_removed = witnessed_only(default_candidates(), WITNESS_CERTIFICATES["default"])
     cross = [e.id for e in ok(list_tasks(family="Relocate", source="builtin"))]
     cross += [e.id for e in ok(list_tasks(family="Relocate", source="dexycb"))
               if e.task.object in VIVIDEX_OBJECTS and e.subject == 1]
@@ -176,7 +189,7 @@ def _manifests() -> list[dict]:
                         "objects; Adroit (the Adroit pair adroit + adroit_left for Bimanual)",
          "tasks": default,
          "splits": {"relocate": [t for t in default if "/Relocate-" in t]},
-         "notes": _fragility_notes("default", default)},
+         "notes": _fragility_notes("default", default), "removed": default_removed},
         {"name": "dexycb-relocate-5", "requires": "DEXBENCH_DATA",
          "description": "ViViDex's five DexYCB objects, every DexYCB-derived reference, Adroit"
                         + flagged,
@@ -199,6 +212,42 @@ def _manifests() -> list[dict]:
          "tasks": cross,
          "splits": {h: [t for t in cross if _hand(t) == h] for h in _hands()}},
     ]
+
+
+#: Where a suite's witnesses are published (``dexbench certify --start-seeds 3 --publish``).
+WITNESS_CERTIFICATES = {"default": "default.json"}
+#: Per family: the documented effort behind a missing witness (docs/CERTIFY.md, "default").
+WITNESS_EFFORT = {
+    "Pour": "the built-in grasp carries the container to the target but drops it once the tilt "
+            "passes ~30 deg (replay; follow; finger targets squeezed 0.3-1.0x past the grasp)",
+    "Conveyor": "the Adroit power grasp holds the can 4.2-4.4 cm from the thumb-fingers midpoint, "
+                "outside the 2 cm hold radius taken from a gripper paper "
+                "(benchmarks/certification/conveyor_adroit_probe.py)",
+}
+
+
+def witnessed_only(tasks: list[str], certificates: str | Path) -> tuple[list[str], dict[str, str]]:
+    """``tasks`` split into those witnessed on at least 2 of 3 start seeds in the published
+    ``dexbench/certificates/<certificates>`` (or that file) and the others, with their reasons."""
+    from dexbench.certificates import CERTIFICATE_DIR, witnessed
+    from dexbench.task_id import parse_task_id
+
+    path = CERTIFICATE_DIR / certificates if isinstance(certificates, str) else certificates
+    doc = json.loads(path.read_text()) if path.is_file() else {}
+    published = {} if doc.get("stale") else doc.get("tasks", {})
+    kept, removed = [], {}
+    for t in tasks:
+        entry = published.get(t)
+        k, n = witnessed(entry) or (0, 0)
+        if entry is not None and n and 3 * k >= 2 * n:
+            kept.append(t)
+            continue
+        why = (f"no witness on 2 of 3 start seeds ({k}/{n}: replay, follow and the privileged "
+               "oracle tried, at most 180 s per start seed; docs/CERTIFY.md)" if entry is not None
+               else "not certified yet: run `dexbench certify --tasks ID --start-seeds 3`")
+        effort = WITNESS_EFFORT.get(parse_task_id(t).family)
+        removed[t] = why + (f"; {effort}" if effort and entry is not None else "")
+    return kept, removed
 
 
 def _fragility_notes(suite: str, tasks: list[str]) -> dict[str, str]:
@@ -242,8 +291,9 @@ def write_manifests(seed: int = 0, names: tuple[str, ...] | None = None) -> list
         doc = {"name": m["name"], "version": version, "description": m["description"],
                "requires": m["requires"], "seed": seed, "episodes": EPISODES,
                "start": DEFAULT_START, "tasks": m["tasks"], "splits": m.get("splits", {})}
-        if m.get("notes"):
-            doc["notes"] = m["notes"]
+        for key in ("notes", "removed"):
+            if m.get(key):
+                doc[key] = m[key]
         path.write_text(json.dumps(doc, indent=1) + "\n")
         out.append(path)
     return out
