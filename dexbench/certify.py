@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from dexbench import paths
+from dexbench.certificates import BUDGET_S  # 3 min per (task, start seed); re-exported
 from dexbench.policies.oracle import OraclePolicy, OracleSettings
 from dexbench.task_id import parse_task_id
 
@@ -51,9 +52,6 @@ FORMAT_VERSION = 1
 #: Families whose certified episodes become references (the others' tasks build their reference
 #: from a built-in one, so a certificate there is a feasibility record only).
 REFERENCE_FAMILIES = ("Relocate", "Track")
-#: Wall-time budget (s) of one task's certification, restarts included (issue "Every suite task
-#: provably solvable": 3 min per (task, start seed) on 2 cores). No attempt starts after it.
-BUDGET_S = 180.0
 #: The oracle's tuning split of the DexYCB-derived references (docs/CERTIFY.md): its settings
 #: are chosen on subjects 01–03 only; 04–08 are held out and never tuned on. Independent of the
 #: suites' seen/unseen splits.
@@ -346,7 +344,8 @@ def certify(task_ids: Sequence[str], out: Path, attempts: int = 3,
     (``env_kwargs``, ``budget_s``, ``start_seeds`` and ``oracle_first`` as in `certify_task`).
 
     With ``resume`` the tasks already in the log are skipped (``retry_failed``: but the ones not
-    certified run again, e.g. with more ``attempts``); otherwise the log starts afresh.
+    certified — with several start seeds, not witnessed — run again, e.g. with more
+    ``attempts``); otherwise the log starts afresh.
     ``workers`` > 1 runs tasks in spawned processes; each oracle still uses every core for its
     rollouts (``settings.threads``), so on 2 cores ``workers=1`` is fastest.
     """
@@ -358,7 +357,8 @@ def certify(task_ids: Sequence[str], out: Path, attempts: int = 3,
         log.unlink()
     done = read_log(log)
     if retry_failed:
-        done = {t: c for t, c in done.items() if c.get("certified")}
+        passed = "witnessed" if len(start_seeds) > 1 else "certified"
+        done = {t: c for t, c in done.items() if c.get(passed)}
     todo = [t for t in dict.fromkeys(task_ids) if t not in done]
     if callable(getattr(progress, "begin", None)):
         progress.begin(len(done) + len(todo), [_as_record(done[t]) for t in done if t in task_ids])
@@ -456,6 +456,8 @@ def publish(name: str, certificates: Iterable[dict[str, Any]], path: Path | None
                              "wall_time_s": r.get("wall_time_s")}
                             for r in cert.get("start_seeds", [])],
             "skipped_start_seeds": cert.get("skipped_start_seeds", []),
+            "witnesses_tried": [w for w in ("replay", "follow", "oracle") if any(
+                a.get("witness") == w for r in cert.get("start_seeds", []) for a in r["attempts"])],
             "env_kwargs": cert.get("env_kwargs", {}),
             "over_budget": cert.get("over_budget"),
             "wall_time_s": round(float(cert.get("wall_time_s", math.nan)), 1),

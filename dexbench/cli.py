@@ -134,7 +134,8 @@ def _add_evaluate(sub: Any) -> None:
     ev.add_argument("--split", metavar="S", default=None,
                     help="a split of the suite (e.g. seen_subjects, unseen_objects)")
     ev.add_argument("--policy", required=True, metavar="SPEC",
-                    help="zero, random, replay, hold (the start pose), reference (teleports objects), "
+                    help="zero, random, replay, follow (replay adapted to the object's start, "
+                         "privileged), hold (the start pose), reference (teleports objects), "
                          "oracle (privileged MPPI), package.module:attr or file.py:attr")
     ev.add_argument("--episodes", type=_positive_int, default=None, metavar="N",
                     help="episodes per task (default: the suite's, else 1)")
@@ -377,9 +378,11 @@ def _certificate_text(task_id: str, fingerprint: str | None = None) -> str:
                        if k in m)
     witness = cert.get("witness") or "oracle"
     verdict = f"yes (witness: {witness})" if cert["certified"] else "NO: no witness passed"
-    seeds = (f"; witnessed on {cert['witnessed']} start seeds" if "/" in str(cert.get("witnessed"))
-             and len(cert.get("start_seeds") or []) + len(cert.get("skipped_start_seeds") or []) > 1
-             else "")
+    from dexbench.certificates import BUDGET_S, witnessed
+
+    kn = witnessed(cert)
+    seeds = (f"; witnessed on {kn[0]}/{kn[1]} start seeds within {BUDGET_S:.0f} s"
+             if kn and kn[1] > 1 else "")
     assets = "/".join(cert.get("object_asset") or ["?"])
     start = ("nominal start" if (cert.get("env_kwargs") or {}).get("start") == "nominal"
              else "start seed 0")

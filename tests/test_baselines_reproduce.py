@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent / "leaderboard" / "submissions" / "default"
-POLICIES = ("zero", "random", "replay")
+POLICIES = ("zero", "random", "replay", "follow")
 IGNORED = {"wall_time_s"}
 
 

@@ -195,6 +195,14 @@ def test_witnessed_only_keeps_two_of_three_and_says_why(tmp_path):
     assert removed["DexBench/Pour-mug-v2"].startswith("no witness on 2 of 3 start seeds (1/3")
     assert "drops it" in removed["DexBench/Pour-mug-v2"]  # the family's documented effort
     assert removed["DexBench/Grasp-mug-v2"].startswith("not certified yet")
+    # a pass that ended after the 180 s budget does not count
+    doc["tasks"]["DexBench/Relocate-mug-v2"]["start_seeds"] = [
+        {"passed": True, "wall_time_s": 20.0}, {"passed": True, "wall_time_s": 182.8},
+        {"passed": False, "wall_time_s": 180.5}]
+    path.write_text(json.dumps(doc))
+    kept, removed = witnessed_only(ids, path)
+    assert kept == [] and "(1/3 within the 180 s budget; 1 more passed after it" in \
+        removed["DexBench/Relocate-mug-v2"]
     path.write_text(json.dumps({**doc, "stale": "made before fingerprints"}))
     assert witnessed_only(ids, path)[0] == []
 

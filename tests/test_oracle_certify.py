@@ -230,6 +230,13 @@ def test_retry_failed_reruns_only_the_uncertified(tmp_path, monkeypatch):
     done = cert_mod.certify(ids, tmp_path, attempts=3, retry_failed=True)
     assert calls == [("DexBench/Relocate-b-v2", 3)]
     assert all(c["certified"] for c in done.values())
+    # with start seeds, "failed" means not witnessed (2 of 3), even when seed 0 passed
+    for c in done.values():
+        c["witnessed"] = c["task_id"].endswith("b-v2")
+    (tmp_path / cert_mod.LOG_NAME).write_text("".join(json.dumps(c) + "\n" for c in done.values()))
+    calls.clear()
+    cert_mod.certify(ids, tmp_path, attempts=3, retry_failed=True, start_seeds=(0, 1, 2))
+    assert calls == [("DexBench/Relocate-a-v2", 3)]
 
 
 def test_a_suite_can_require_certified_tasks(tmp_path, monkeypatch):

@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dexbench.certify import CERTIFICATE_DIR, certify, publish, read_log
+from dexbench.certify import BUDGET_S, CERTIFICATE_DIR, certify, publish, read_log
 from dexbench.evaluation import ConsoleProgress
 from dexbench.suites import default_candidates, write_manifests
 from dexbench.task_id import parse_task_id
@@ -29,8 +29,8 @@ ORDER = ("Relocate", "Track", "Grasp", "PlaceInside", "Bimanual", "Pour", "Conve
 
 
 def family_table(certs: list[dict]) -> list[str]:
-    """Per family: tasks, witnessed (2 of 3 start seeds), start seeds passed by each witness,
-    median wall time per task."""
+    """Per family: tasks, witnessed (2 of 3 start seeds, each within the budget), start seeds
+    passed by each witness, median wall time per task."""
     from collections import defaultdict
 
     import numpy as np
@@ -45,7 +45,9 @@ def family_table(certs: list[dict]) -> list[str]:
         seeds = [r for c in cs for r in c["start_seeds"]]
         by = [sum(r["certified"] and r["witness"] == w for r in seeds)
               for w in ("replay", "follow", "oracle")]
-        lines.append(f"| {fam} | {len(cs)} | {sum(bool(c['witnessed']) for c in cs)} | "
+        ok = sum(sum(r["certified"] and r["wall_time_s"] <= BUDGET_S for r in c["start_seeds"]) >= 2
+                 for c in cs)
+        lines.append(f"| {fam} | {len(cs)} | {ok} | "
                      f"{' / '.join(map(str, by))} | {len(seeds)} | "
                      f"{np.median([c['wall_time_s'] for c in cs]):.0f} |")
     return lines
@@ -56,13 +58,21 @@ def main() -> None:
     ap.add_argument("--publish", action="store_true", help="only publish and rewrite the suite")
     ap.add_argument("--attempts", type=int, default=3, help="oracle seeds per start seed")
     ap.add_argument("--families", nargs="*", default=ORDER, help="only these families")
+    ap.add_argument("--tasks", nargs="*", help="only these candidates, in this order")
+    ap.add_argument("--retry-failed", action="store_true",
+                    help="run the not-witnessed tasks again (e.g. with more --attempts)")
     args = ap.parse_args()
     candidates = default_candidates()
     if not args.publish:
         todo = sorted((t for t in candidates if parse_task_id(t).family in args.families),
                       key=lambda t: ORDER.index(parse_task_id(t).family))
+        if args.tasks:
+            unknown = sorted(set(args.tasks) - set(candidates))
+            if unknown:
+                raise SystemExit(f"not default candidates: {', '.join(unknown)}")
+            todo = [t for t in args.tasks if t in todo]
         certify(todo, LOG_DIR, attempts=args.attempts, progress=ConsoleProgress(),
-                start_seeds=(0, 1, 2))
+                start_seeds=(0, 1, 2), retry_failed=args.retry_failed)
     done = read_log(LOG_DIR / "certificates.jsonl")
     print(f"{len(done)} of {len(candidates)} candidates have a certificate")
     print("\n".join(family_table([done[t] for t in candidates if t in done])))

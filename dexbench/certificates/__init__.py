@@ -8,6 +8,10 @@ from pathlib import Path
 from typing import Any
 
 CERTIFICATE_DIR = Path(__file__).parent
+#: Wall-time budget (s) of one (task, start seed) on 2 cores, restarts included (issue "Every
+#: suite task provably solvable": 3 min). `dexbench certify` starts no attempt after it; a start
+#: seed counts as witnessed only when its witness passed within it (`witnessed`).
+BUDGET_S = 180.0
 
 
 def certificate_for(task_id: str, directory: Path | None = None) -> dict[str, Any] | None:
@@ -24,10 +28,15 @@ def certificate_for(task_id: str, directory: Path | None = None) -> dict[str, An
     return None
 
 
-def witnessed(entry: dict[str, Any] | None) -> tuple[int, int] | None:
-    """(k, n) of a published certificate's start-seed witnesses (``"witnessed": "k/n"``); None
-    when it has none or is stale."""
+def witnessed(entry: dict[str, Any] | None, budget_s: float = BUDGET_S) -> tuple[int, int] | None:
+    """(k, n) of a published certificate's start seeds: n run (or skipped), k passed by a
+    witness within ``budget_s`` of wall time (a pass that ended after it does not count). None
+    when the entry has no start-seed record or is stale."""
     if not entry or entry.get("stale") or "/" not in str(entry.get("witnessed", "")):
         return None
-    k, n = (int(v) for v in str(entry["witnessed"]).split("/"))
+    n = int(str(entry["witnessed"]).split("/")[1])
+    rows = entry.get("start_seeds")
+    if rows is None:  # published before the per-seed rows: the recorded k
+        return int(str(entry["witnessed"]).split("/")[0]), n
+    k = sum(bool(r["passed"]) and float(r.get("wall_time_s") or 0.0) <= budget_s for r in rows)
     return k, n

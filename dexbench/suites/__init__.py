@@ -186,7 +186,8 @@ def _manifests() -> list[dict]:
          "description": "built-in references and pip packages only (runs on a fresh machine: no "
                         "DEXBENCH_DATA, no Menagerie model): Relocate on every object whose "
                         "built-in reference rises 10 cm, every other family on ViViDex's five "
-                        "objects; Adroit (the Adroit pair adroit + adroit_left for Bimanual)",
+                        "objects; Adroit (the Adroit pair adroit + adroit_left for Bimanual); "
+                        "only tasks witnessed on 2 of 3 start seeds (`removed`: the others, why)",
          "tasks": default,
          "splits": {"relocate": [t for t in default if "/Relocate-" in t]},
          "notes": _fragility_notes("default", default), "removed": default_removed},
@@ -242,12 +243,22 @@ def witnessed_only(tasks: list[str], certificates: str | Path) -> tuple[list[str
         if entry is not None and n and 3 * k >= 2 * n:
             kept.append(t)
             continue
-        why = (f"no witness on 2 of 3 start seeds ({k}/{n}: replay, follow and the privileged "
-               "oracle tried, at most 180 s per start seed; docs/CERTIFY.md)" if entry is not None
+        late = int(str((entry or {}).get("witnessed", "0/0")).split("/")[0]) - k
+        why = (f"no witness on 2 of 3 start seeds ({k}/{n} within the 180 s budget"
+               + (f"; {late} more passed after it" if late > 0 else "")
+               + f": tried {_tried(entry)}; docs/CERTIFY.md)"
+               if entry is not None
                else "not certified yet: run `dexbench certify --tasks ID --start-seeds 3`")
         effort = WITNESS_EFFORT.get(parse_task_id(t).family)
         removed[t] = why + (f"; {effort}" if effort and entry is not None else "")
     return kept, removed
+
+
+def _tried(entry: dict) -> str:
+    """The witnesses a published certificate tried, in words."""
+    names = {"replay": "replay", "follow": "follow", "oracle": "the privileged oracle"}
+    tried = [names[w] for w in entry.get("witnesses_tried", ["replay", "follow", "oracle"])]
+    return " and ".join([", ".join(tried[:-1]), tried[-1]] if len(tried) > 1 else tried) or "nothing"
 
 
 def _fragility_notes(suite: str, tasks: list[str]) -> dict[str, str]:
