@@ -386,8 +386,10 @@ def _certificate_text(task_id: str, fingerprint: str | None = None) -> str:
     assets = "/".join(cert.get("object_asset") or ["?"])
     start = ("nominal start" if (cert.get("env_kwargs") or {}).get("start") == "nominal"
              else "start seed 0")
-    return (f"{verdict} — {start}, oracle seed {cert.get('seed')}, {cert['attempts']} "
-            f"attempt(s), {cert['wall_time_s']:.0f} s{seeds}; {margin}; {assets} object mesh "
+    planner = f", oracle seed {cert.get('seed')}" if cert.get("seed") is not None else ""
+    return (f"{verdict} — {start}{planner}, {cert['attempts']} "
+            f"attempt(s), {cert['wall_time_s']:.0f} s in all{seeds}; {margin + '; ' if margin else ''}"
+            f"{assets} object mesh "
             f"({cert['published_in']})")
 
 
