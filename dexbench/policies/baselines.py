@@ -111,10 +111,10 @@ class FollowReplayPolicy(ReplayPolicy):
     """Open-loop replay of the reference adapted to the episode's object start
     (`dexbench.policies.oracle.follow_actions`: the hand reaches and grasps where the object was
     placed, then blends back to carry it to the unmoved goal; with one object per hand, each
-    hand follows its own). A scripted expert with
-    no feedback and no teleporting: privileged only because it reads the start draw from the
-    simulator (``env.start_draw``) instead of estimating it from the first observation. Without
-    a perturbed object (or on a hand without a virtual mount) it is plain replay."""
+    hand follows its own). A scripted expert with no feedback and no teleporting: privileged
+    only because it reads the start draw from the simulator (``env.start_draw``) instead of
+    estimating it from the first observation. Without a perturbed object (or on a hand without
+    a virtual mount) it is plain replay."""
 
     privileged = True
 

@@ -230,7 +230,7 @@ WITNESS_EFFORT = {
 def witnessed_only(tasks: list[str], certificates: str | Path) -> tuple[list[str], dict[str, str]]:
     """``tasks`` split into those witnessed on at least 2 of 3 start seeds in the published
     ``dexbench/certificates/<certificates>`` (or that file) and the others, with their reasons."""
-    from dexbench.certificates import CERTIFICATE_DIR, witnessed
+    from dexbench.certificates import BUDGET_S, CERTIFICATE_DIR, witnessed
     from dexbench.task_id import parse_task_id
 
     path = CERTIFICATE_DIR / certificates if isinstance(certificates, str) else certificates
@@ -244,7 +244,7 @@ def witnessed_only(tasks: list[str], certificates: str | Path) -> tuple[list[str
             kept.append(t)
             continue
         late = int(str((entry or {}).get("witnessed", "0/0")).split("/")[0]) - k
-        why = (f"no witness on 2 of 3 start seeds ({k}/{n} within the 180 s budget"
+        why = (f"no witness on 2 of 3 start seeds ({k}/{n} within the {BUDGET_S:.0f} s budget"
                + (f"; {late} more passed after it" if late > 0 else "")
                + f": tried {_tried(entry)}; docs/CERTIFY.md)"
                if entry is not None
