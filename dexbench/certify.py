@@ -423,7 +423,9 @@ def oracle_report(task_ids: Sequence[str], certificates: dict[str, dict[str, Any
     for tid in ids:
         cert = certificates.get(tid)
         if cert is None or "first_record" not in cert:
-            raise ValueError(f"{tid}: no certificate with a first attempt: certify it first")
+            raise ValueError(f"{tid}: no certificate with a first oracle attempt: certify it with "
+                             "`--json` (oracle_first=True: the oracle's seed 0 before replay and "
+                             "follow)")
         if cert.get("settings") != default:
             raise ValueError(f"{tid}: certified with non-default oracle settings; `--policy "
                              "oracle` means the defaults: re-certify without overrides")

@@ -206,7 +206,7 @@ def test_certify_first_attempt_is_the_oracle_evaluation(certified_home, tmp_path
     """`dexbench certify --json` reports exactly the episodes `evaluate --policy oracle` runs."""
     from dexbench.evaluation.runner import evaluate
 
-    certs = cert_mod.certify([TASK], tmp_path / "run", attempts=1)
+    certs = cert_mod.certify([TASK], tmp_path / "run", attempts=1, oracle_first=True)  # as --json
     report = cert_mod.oracle_report([TASK], certs)
     direct = evaluate([TASK], "oracle", 1, 0)
     assert report["config"] == direct["config"]
