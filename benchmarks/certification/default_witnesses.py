@@ -16,9 +16,11 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
-from dexbench.certify import BUDGET_S, CERTIFICATE_DIR, certify, publish, read_log
+from dexbench.certificates import witnessed
+from dexbench.certify import CERTIFICATE_DIR, certify, publish, read_log
 from dexbench.evaluation import ConsoleProgress
 from dexbench.suites import default_candidates, write_manifests
 from dexbench.task_id import parse_task_id
@@ -28,28 +30,27 @@ LOG_DIR = Path(__file__).parent / "default"
 ORDER = ("Relocate", "Track", "Grasp", "PlaceInside", "Bimanual", "Pour", "Conveyor")
 
 
-def family_table(certs: list[dict]) -> list[str]:
-    """Per family: tasks, witnessed (2 of 3 start seeds, each within the budget), start seeds
+def family_table(published: dict[str, dict]) -> list[str]:
+    """Per family of the published entries (task id -> entry): tasks, witnessed (2 of 3 start
+    seeds within the budget: `dexbench.certificates.witnessed`, the suite's own rule), start seeds
     passed by each witness, median wall time per task."""
     from collections import defaultdict
 
     import numpy as np
 
     rows = defaultdict(list)
-    for c in certs:
-        rows[parse_task_id(c["task_id"]).family].append(c)
+    for tid, entry in published.items():
+        rows[parse_task_id(tid).family].append(entry)
     lines = ["| family | tasks | witnessed (2 of 3) | start seeds passed: replay / follow / oracle "
              "| start seeds run | median s / task |", "|---|---|---|---|---|---|"]
     for fam in [f for f in ORDER if f in rows] + ["**all**"]:
-        cs = certs if fam == "**all**" else rows[fam]
-        seeds = [r for c in cs for r in c["start_seeds"]]
-        by = [sum(r["certified"] and r["witness"] == w for r in seeds)
+        es = list(published.values()) if fam == "**all**" else rows[fam]
+        seeds = [r for e in es for r in e["start_seeds"]]
+        by = [sum(r["passed"] and r["witness"] == w for r in seeds)
               for w in ("replay", "follow", "oracle")]
-        ok = sum(sum(r["certified"] and r["wall_time_s"] <= BUDGET_S for r in c["start_seeds"]) >= 2
-                 for c in cs)
-        lines.append(f"| {fam} | {len(cs)} | {ok} | "
-                     f"{' / '.join(map(str, by))} | {len(seeds)} | "
-                     f"{np.median([c['wall_time_s'] for c in cs]):.0f} |")
+        ok = sum(3 * k >= 2 * n for k, n in (witnessed(e) or (0, 0) for e in es) if n)
+        lines.append(f"| {fam} | {len(es)} | {ok} | {' / '.join(map(str, by))} | {len(seeds)} | "
+                     f"{np.median([e['wall_time_s'] for e in es]):.0f} |")
     return lines
 
 
@@ -75,9 +76,10 @@ def main() -> None:
                 start_seeds=(0, 1, 2), retry_failed=args.retry_failed)
     done = read_log(LOG_DIR / "certificates.jsonl")
     print(f"{len(done)} of {len(candidates)} candidates have a certificate")
-    print("\n".join(family_table([done[t] for t in candidates if t in done])))
-    print(publish("default", [done[t] for t in candidates if t in done],
-                  CERTIFICATE_DIR / "default.json"))
+    path = publish("default", [done[t] for t in candidates if t in done],
+                   CERTIFICATE_DIR / "default.json")
+    print(path)
+    print("\n".join(family_table(json.loads(path.read_text())["tasks"])))
     for path in write_manifests(names=("default",)):
         print(path)
 
