@@ -25,8 +25,8 @@ import pytest
 
 TASK = "DexBench/Relocate-mustard-v2"
 SIZES = (1, 2, 4, 8, 16)
-STEPS = 150
-ROUNDS = 5
+STEPS = 60
+ROUNDS = 15
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
@@ -99,29 +99,38 @@ def test_vector_step(benchmark, num_envs):
 
 
 def test_vector_scaling_report():
-    """Interleaved rounds (single env, then each N), median per configuration."""
+    """Interleaved rounds (the single env and each N, in a shuffled order per round). The
+    speed-up is the single env's time over the batch's per env step *within each round*, then
+    the median and quartiles over rounds: this machine's single-thread speed drifts by ±25 %
+    over minutes, which a ratio of medians taken over different minutes would carry."""
     single = gym.make(TASK)
     vecs = {f"make_vec N={n}": gym.make_vec(TASK, num_envs=n, workers=1) for n in SIZES}
     vecs.update({f"make_vec N={n} workers=2": gym.make_vec(TASK, num_envs=n, workers=2, threads=1)
                  for n in (8, 16)})
     times: dict[str, list[float]] = {"single": [], "raw": [], **{name: [] for name in vecs}}
     for r in range(ROUNDS):
-        one, raw = _run_single(single, _actions(single.action_space.shape, r))
-        times["single"].append(one)
-        times["raw"].append(raw)
-        for name, vec in vecs.items():
-            actions = _same_work(_actions(single.action_space.shape, r), vec.num_envs)
-            times[name].append(_run_vector(vec, actions))
-    raw = statistics.median(times["raw"])
-    one = statistics.median(times["single"])
-    print(f"\n{TASK}, {ROUNDS} interleaved rounds of {STEPS} steps, medians; raw physics "
-          f"{raw * 1e3:.3f} ms/step")
-    print("| env | steps/s | × single env | per env step ÷ raw physics |")
+        actions = _actions(single.action_space.shape, r)
+        order = ["single", *vecs]
+        np.random.default_rng(1000 + r).shuffle(order)
+        for name in order:
+            if name == "single":
+                one, raw = _run_single(single, actions)
+                times["single"].append(one)
+                times["raw"].append(raw)
+            else:
+                times[name].append(_run_vector(vecs[name], _same_work(actions, vecs[name].num_envs)))
+    raw = np.array(times["raw"])
+    one = np.array(times["single"])
+    print(f"\n{TASK}, {ROUNDS} interleaved rounds of {STEPS} steps; raw physics "
+          f"{np.median(raw) * 1e3:.3f} ms/step (median)")
+    print("| env | steps/s (median) | × single env: median (quartiles) | per env step ÷ raw physics |")
     print("|---|---|---|---|")
-    print(f"| single | {1 / one:.0f} | 1.00 | {one / raw:.2f} |")
+    print(f"| single | {1 / np.median(one):.0f} | 1.00 | {np.median(one / raw):.2f} |")
     for name in vecs:
-        t = statistics.median(times[name])
-        print(f"| {name} | {1 / t:.0f} | {one / t:.2f} | {t / raw:.2f} |")
+        t = np.array(times[name])
+        q1, q2, q3 = np.percentile(one / t, [25, 50, 75])
+        print(f"| {name} | {1 / np.median(t):.0f} | {q2:.2f} ({q1:.2f}–{q3:.2f}) | "
+              f"{np.median(t / raw):.2f} |")
     single.close()
     for vec in vecs.values():
         vec.close()

@@ -24,8 +24,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from dexbench.tasks.env import checked_action
-from dexbench.tasks.vector import DexVectorEnv
+from dexbench.tasks.vector import DexVectorEnv, check_actions
 
 #: Seconds the parent waits for a worker to build its envs.
 START_TIMEOUT_S = 300.0
@@ -86,10 +85,8 @@ class ShardedVectorEnv(VectorEnv):
         if actions.shape[:1] != (self.num_envs,):
             raise ValueError(f"actions have shape {actions.shape}, expected "
                              f"{self.action_space.shape}: one row per env")
-        if (actions.dtype.kind not in "fiu" or actions.shape[1:] != self.single_action_space.shape
-                or not np.isfinite(actions).all()):
-            for row in actions:  # the first bad row raises the single env's error, before physics
-                checked_action(row, self.single_action_space.shape, self.task_id)
+        # The first bad row raises the single env's error, before any physics.
+        check_actions(actions, self.single_action_space.shape, self.task_id)
         for w, s in enumerate(self.shards):
             self._send(w, "step", actions[s])
         parts = [self._receive(w) for w in range(len(self.shards))]

@@ -1,14 +1,15 @@
 """The native vector env: ``gym.make_vec(id, num_envs=N)`` (the ids' ``vector_entry_point``).
 
-N `DexEnv` of one task, stepped together. Each step is `DexEnv.begin_step` for every env (the
-action check and the controls, in order, so a bad action raises before any physics), then, on a
-persistent thread pool, each env's physics followed by its `DexEnv.end_step` (reward, success,
-record, observation), or its autoreset: the single env's own step logic, not a second copy.
-MuJoCo releases the GIL in ``mj_step``, so one env's physics runs beside another's Python. Env i
-of a batch gives bit for bit the trajectory of one env with the same seed and actions
-(``tests/test_vector.py``). The Python of each step (``end_step``, about 0.2 ms an env step with
-the info merge) still runs one env at a time: on 2 cores that is what bounds the speed-up
-(``docs/SCALING.md``).
+N `DexEnv` of one task, stepped together. Each step checks every env's action first (one
+vectorised test, so a bad action raises before any physics), then runs each env's whole step on a
+persistent thread pool: `DexEnv.begin_step` (controls), ``n_substeps`` of ``mj_step``, and
+`DexEnv.end_step` (reward, success, record, observation), or its autoreset: the single env's own
+step logic, not a second copy. MuJoCo releases the GIL in ``mj_step``, so one env's physics runs
+beside another's Python; the threads (the caller's among them) take the envs one at a time, so an
+autoreset does not hold back a fixed share of the batch. Env i of a batch gives bit for bit the
+trajectory of one env with the same seed and actions (``tests/test_vector.py``). The Python of an
+env step (about 0.15 ms after the physics) holds the GIL; with the two-thread physics speed-up of
+this machine it is what bounds the speed-up (``docs/SCALING.md``).
 
 Each env has its own compiled model (70 ms to build; a family may change its model per episode,
 as Conveyor sets its belt speed) and its own data.
@@ -25,6 +26,7 @@ does it: one array per key with a ``_key`` mask of the envs that have it.
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -34,36 +36,54 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from dexbench.tasks.env import DexEnv
+from dexbench.tasks.env import DexEnv, checked_action
 
 
 class PhysicsPool:
     """Persistent threads that run each env's physics step (``n_substeps`` of ``mj_step``), or
     any per-env work (`map`).
 
-    ``threads`` ≤ 1 runs in the calling thread. Items are dealt round-robin, one chunk per
-    thread, so one call costs one hand-off per thread, not one per env.
+    ``threads`` ≤ 1 runs in the calling thread. Otherwise the caller and ``threads - 1`` pool
+    threads each pull the next item until none is left, so a slow item (an autoreset settles
+    its start with 0.1 s of physics) does not hold back a fixed share of the others.
     """
 
     def __init__(self, threads: int) -> None:
         self.threads = max(1, int(threads))
-        self._pool = ThreadPoolExecutor(self.threads, "dexbench-physics") if self.threads > 1 else None
+        self._pool = (ThreadPoolExecutor(self.threads - 1, "dexbench-physics")
+                      if self.threads > 1 else None)
 
     def step(self, envs: list[DexEnv]) -> None:
         """One control step of physics for every env."""
         self.map(_physics, envs)
 
     def map(self, fn: Callable[[Any], Any], items: list) -> list:
-        """``[fn(x) for x in items]``, the chunks on the threads (results in order; the first
-        exception is raised here)."""
+        """``[fn(x) for x in items]`` on the threads (results in order). The first exception
+        stops the handing out of items and is raised here once every thread has stopped."""
         if self._pool is None or len(items) < 2:
             return [fn(x) for x in items]
-        n = min(self.threads, len(items))
-        futures = [self._pool.submit(_map_chunk, fn, items[i::n]) for i in range(n)]
-        chunks = [f.result() for f in futures]
-        out = [None] * len(items)
-        for i, chunk in enumerate(chunks):
-            out[i::n] = chunk
+        out: list = [None] * len(items)
+        queue = iter(range(len(items)))
+        lock = threading.Lock()
+        errors: list[BaseException] = []
+
+        def drain() -> None:
+            while not errors:
+                with lock:
+                    i = next(queue, None)
+                if i is None:
+                    return
+                try:
+                    out[i] = fn(items[i])
+                except BaseException as exc:  # the others stop taking items
+                    errors.append(exc)
+
+        futures = [self._pool.submit(drain) for _ in range(min(self.threads, len(items)) - 1)]
+        drain()
+        for f in futures:
+            f.result()
+        if errors:
+            raise errors[0]
         return out
 
     def close(self) -> None:
@@ -72,12 +92,22 @@ class PhysicsPool:
             self._pool = None
 
 
-def _map_chunk(fn: Callable[[Any], Any], items: list) -> list:
-    return [fn(x) for x in items]
-
-
 def _physics(env: DexEnv) -> None:
     mujoco.mj_step(env.model, env.data, nstep=env.n_substeps)
+
+
+def check_actions(actions: np.ndarray, shape: tuple[int, ...], task_id: str,
+                  skip: np.ndarray | None = None) -> None:
+    """Raise the single env's `ActionError` for the first bad row of a batch of ``actions``
+    (rows where ``skip`` is True are not checked): one vectorised test, then row by row only
+    when it fails."""
+    if actions.dtype.kind in "fiu" and actions.shape[1:] == shape:
+        finite = np.isfinite(actions).reshape(len(actions), -1).all(axis=1)
+        if finite.all() or (skip is not None and (finite | skip).all()):
+            return
+    for i, row in enumerate(actions):
+        if skip is None or not skip[i]:
+            checked_action(row, shape, task_id)
 
 
 class DexVectorEnv(VectorEnv):
@@ -127,11 +157,12 @@ class DexVectorEnv(VectorEnv):
         if actions.shape[:1] != (self.num_envs,):
             raise ValueError(f"actions have shape {actions.shape}, expected "
                              f"{self.action_space.shape}: one row per env")
-        for i in range(self.num_envs):  # in order, here: a bad action raises before any physics
-            if not self._autoreset[i]:
-                self.envs[i].begin_step(actions[i])
-        # The physics and the rest of each env's step (or its autoreset, which settles the start
-        # with physics too) on the threads: one env's Python overlaps another's physics.
+        # Every row is checked here, before any physics: a bad action raises the single env's
+        # error and no env moves. An autoresetting env's action is ignored, as Gymnasium does.
+        check_actions(actions, self.single_action_space.shape, self.task_id, skip=self._autoreset)
+        # Each env's step (controls, physics, reward, observation), or its autoreset, on the
+        # threads: one env's Python overlaps another's physics.
+        self._actions = actions
         results = self.pool.map(self._advance, list(range(self.num_envs)))
         obs = np.zeros(self.observation_space.shape, dtype=self.observation_space.dtype)
         rewards = np.zeros(self.num_envs)
@@ -148,11 +179,12 @@ class DexVectorEnv(VectorEnv):
         return obs, rewards, terminated, truncated, infos
 
     def _advance(self, i: int):
-        """Env i's step after `begin_step` (its physics, then `end_step`), or its autoreset
-        (a new start from the env's own stream)."""
+        """Env i's whole step (`DexEnv.begin_step`, its physics, `DexEnv.end_step`), or its
+        autoreset (a new start from the env's own stream)."""
         env = self.envs[i]
         if self._autoreset[i]:
             return env.reset(options={"start": env.start})
+        env.begin_step(self._actions[i])
         _physics(env)
         return env.end_step()
 
