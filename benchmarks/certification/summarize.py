@@ -4,7 +4,7 @@
 
 Per object and overall: tasks done, SR10 with contact (the Relocate headline: the certificate's
 ``certified``), SR3 with contact and SR10 / SR3 without it, of the best attempt per task (best of
-the oracle's planner seeds and replay), the witness that passed, and the wall time. Below it,
+the oracle's planner seeds, replay and follow), which witness passed, and the wall time. Below it,
 the failures: how each uncertified task ended (its best attempt's end and errors).
 """
 
@@ -28,17 +28,26 @@ def table(certs: list[dict]) -> list[str]:
     by_obj: dict[str, list[dict]] = defaultdict(list)
     for c in certs:
         by_obj[_object(c["task_id"])].append(c)
-    lines = ["| object | tasks | SR10 (contact) | SR3 (contact) | SR10 | SR3 | replay witnesses | "
-             "median s / task | over budget |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| object | tasks | SR10 (contact) | SR3 (contact) | SR10 | SR3 | witness: replay / "
+             "follow / oracle | median s / task | over budget |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, rows in [*sorted(by_obj.items()), ("**all**", certs)]:
         m = [c.get("metrics") or {} for c in rows]
         lines.append(
             f"| {name} | {len(rows)} | {np.mean([bool(c['certified']) for c in rows]):.2f} | "
             f"{_mean(m, 'SR3_contact'):.2f} | {_mean(m, 'SR10'):.2f} | {_mean(m, 'SR3'):.2f} | "
-            f"{sum(c.get('witness') == 'replay' and c['certified'] for c in rows)} | "
+            f"{' / '.join(str(_witnessed_by(rows, w)) for w in WITNESSES)} | "
             f"{np.median([c['wall_time_s'] for c in rows]):.0f} | "
             f"{sum(bool(c.get('over_budget')) for c in rows)} |")
     return lines
+
+
+#: The witnesses `dexbench certify` tries, in its order.
+WITNESSES = ("replay", "follow", "oracle")
+
+
+def _witnessed_by(rows: list[dict], witness: str) -> int:
+    return sum(bool(c["certified"]) and c.get("witness") == witness for c in rows)
 
 
 def _mean(metrics: list[dict], key: str) -> float:
