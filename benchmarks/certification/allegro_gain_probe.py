@@ -86,7 +86,7 @@ def oracle(task_id: str, k: float, seed: int = 0) -> dict:
     m = record.get("metrics") or {}
     return {"task_id": task_id, "k": k, "witness": "oracle", "seed": seed,
             "reason": record.get("terminated_reason"), "error": record.get("error"),
-            "max_lift_cm": m.get("max_lift_cm"), "success": record.get("success"),
+            "max_lift_cm": m.get("max_lift_cm"), "success": m.get("success"),
             "wall_time_s": time.perf_counter() - t0,
             **{key: m.get(key) for key in ("SR10", "SR3", "E_o_cm", "E_h_cm")}}
 
