@@ -162,6 +162,17 @@ SOURCE_MESH = {BUILTIN: "procedural", BUILTIN_CARRY: "procedural", "dexycb": "yc
                "dexycb_raw": "ycb", "tcdm": "grab", TCDM_ARTICULATED: "auto", "certified": "ycb"}
 
 
+def _builtin_entry(object_short: str, name: str) -> ReferenceEntry | None:
+    """The built-in entry (object, name), as `discover` makes it, or None."""
+    from dexbench.assets.objects.catalogue import OBJECTS
+
+    if name != BUILTIN and name not in CARRY_NAMES:
+        return None
+    if not any(info.short == object_short for info in OBJECTS):
+        return None
+    return ReferenceEntry(object_short, name, BUILTIN if name == BUILTIN else BUILTIN_CARRY)
+
+
 def hands_for(entry: ReferenceEntry) -> tuple[str, ...]:
     """The hands a reference can be retargeted to: every hand when it has keypoints, else Adroit
     (families narrow this further, see `dexbench.registry.RULES`)."""
@@ -172,6 +183,9 @@ def hands_for(entry: ReferenceEntry) -> tuple[str, ...]:
 
 def find(object_short: str, name: str) -> ReferenceEntry:
     """The entry for (object, reference name), or `UnknownTaskError` saying what exists."""
+    builtin = _builtin_entry(object_short, name)
+    if builtin is not None:  # `discover` lists these first and always: no need to scan the data
+        return builtin
     for entry in discover():
         if entry.object == object_short and entry.name == name:
             return entry

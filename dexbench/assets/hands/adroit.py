@@ -38,6 +38,7 @@ of a reference's Adroit joint trajectory is that same trajectory on ``adroit_lef
 
 from __future__ import annotations
 
+import functools
 from dataclasses import replace
 
 import mujoco
@@ -75,6 +76,13 @@ _TIP_Z = 0.024
 
 
 def _model() -> mujoco.MjSpec:
+    """A fresh copy of the robot-only spec (callers edit it): the stock file is read and pruned
+    once per process (50 ms: each ``MjSpec.delete`` is slow), then copied (0.3 ms)."""
+    return _pruned_model().copy()
+
+
+@functools.cache
+def _pruned_model() -> mujoco.MjSpec:
     xml = package_file(
         "gymnasium_robotics",
         "envs/assets/adroit_hand/adroit_relocate.xml",
@@ -199,6 +207,12 @@ def _flip_keypoint(k: Keypoint) -> Keypoint:
 
 
 def _left_model() -> mujoco.MjSpec:
+    """A fresh copy of the mirrored spec (mirrored once per process)."""
+    return _mirrored_model().copy()
+
+
+@functools.cache
+def _mirrored_model() -> mujoco.MjSpec:
     return mirror_spec(_model())
 
 
