@@ -136,7 +136,9 @@ def test_object_rides_at_the_belt_speed(fixture, request):
                                xs[0] + [speed * 4.0, 0.0, 0.0], atol=1e-9)
 
 
-@pytest.mark.parametrize("obj", CONVEYOR_OBJECTS)
+# Two objects in the fast suite, every one in the slow step.
+@pytest.mark.parametrize("obj", [o if i < 2 else pytest.param(o, marks=pytest.mark.slow)
+                                 for i, o in enumerate(CONVEYOR_OBJECTS)])
 def test_every_object_rides_at_both_extreme_speeds(obj):
     env = gym.make(f"DexBench/Conveyor-{obj}-panda-v2")
     u = env.unwrapped
@@ -169,6 +171,7 @@ def test_belt_moves_the_object_only_by_friction():
     env.close()
 
 
+@pytest.mark.slow  # 2.5 s; the fast bit-identity checks are in test_env.py and test_vector.py
 def test_same_seed_same_speed_and_trajectory_bit_for_bit(panda):
     s1, x1, o1 = _object_track(panda, seed=11, steps=40)
     s2, x2, o2 = _object_track(panda, seed=11, steps=40)

@@ -183,6 +183,7 @@ def test_shared_discover() -> None:
     assert {e.subject for e in entries} == set(range(1, 9))
 
 
+@pytest.mark.slow  # reads every shared DexYCB-derived file
 def test_shared_all_import() -> None:
     root = _shared_folder()
     entries = discover_vividex(root)

@@ -438,6 +438,7 @@ def test_catalogue_symmetric_objects():
     assert "cylindersmall" in GRAB_SYMMETRIC and "apple" not in GRAB_SYMMETRIC
 
 
+@pytest.mark.slow  # 3 s: reads every shared YCB scan
 def test_catalogue_symmetry_matches_the_scans(data_root):
     """A declared-symmetric object's scan, spun by 30–135° about one of its axes, keeps its ADD-S
     at the sampling floor (the mean nearest-neighbour spacing of the samples); the others do not

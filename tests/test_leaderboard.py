@@ -384,6 +384,8 @@ def test_page_shows_versions(board):
     assert readme_row.rstrip(" |").endswith(mujoco) and want in readme_row
 
 
+@pytest.mark.slow  # 6 s (a fresh interpreter builds the whole board); the fast suite checks the
+# committed board in test_committed_leaderboard_is_valid_and_current_without_envs_or_data
 def test_committed_submissions_with_provenance_validate_without_envs_or_data(tmp_path):
     """Copies of committed entries, given a provenance block where they predate it, validate from
     the files alone: no data root, and MuJoCo is never imported."""

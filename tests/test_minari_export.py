@@ -130,6 +130,7 @@ def test_replay_episodes_load_back_equal_to_a_fresh_rollout(minari_root):
     recovered.close()
 
 
+@pytest.mark.slow  # 2 s; test_replay_episodes_load_back_equal_to_a_fresh_rollout is the fast round trip
 def test_a_privileged_policy_gets_the_simulator_and_round_trips(minari_root, tmp_path):
     """A (tiny) oracle through a file spec: privileged, so it plans on task_info["env"]."""
     (tmp_path / "tiny_oracle.py").write_text(TINY_ORACLE)

@@ -157,6 +157,9 @@ def test_hands_without_a_mount_and_conveyor_refuse_the_task_start():
     assert make_env("DexBench/Conveyor-mustard-v2").start == "nominal"
 
 
+# Slow (two fresh interpreters per start); test_env.py::test_bit_identical_across_processes is the
+# fast cross-process check.
+@pytest.mark.slow
 @pytest.mark.parametrize("start", ["object", "task+object"])
 def test_equal_seeds_equal_starts_in_two_processes(start):
     """Two fresh interpreters (`fresh_digests`) draw the same start for a seed, another for

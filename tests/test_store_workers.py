@@ -229,6 +229,7 @@ def test_workers_match_single_process(reference_random):
     assert two["summary"]["overall"]["n_episodes"] == 6
 
 
+@pytest.mark.slow  # 5 s; test_workers_match_single_process is the fast check of workers
 def test_workers_split_one_task(tmp_path):
     """One task, 4 episodes on 2 workers: the task is split, so some episodes run on a fresh env
     in one process and on a used one in the other; the records do not care."""
@@ -355,7 +356,10 @@ HANGS = textwrap.dedent(
 )
 
 
-@pytest.mark.parametrize("workers", [2, pytest.param(1, marks=pytest.mark.slow)])
+# Slow (8 s: the hang must outlast a 3 s deadline); the fast suite checks timeouts in
+# test_failures_and_timeouts_are_recorded.
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", [2, 1])
 def test_hung_worker_is_killed(tmp_path, workers):
     """A worker silent past the episode deadline is killed: that episode fails as
     ``worker_hung``, a fresh worker runs the rest of its chunk, the run ends in bounded time.

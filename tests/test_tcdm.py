@@ -365,6 +365,7 @@ def test_shared_discover(data_root: Path) -> None:
     assert {"alarmclock_lift", "door_open", "hammer_use1", "duck_lift"} <= {e.task for e in entries}
 
 
+@pytest.mark.slow  # imports every shared TCDM file
 def test_shared_all_import(data_root: Path) -> None:
     root = _tcdm_root(data_root)
     t0 = time.perf_counter()
