@@ -11,7 +11,7 @@ trajectory of one env with the same seed and actions (``tests/test_vector.py``).
 env step (about 0.15 ms after the physics) holds the GIL; with the two-thread physics speed-up of
 this machine it is what bounds the speed-up (``docs/SCALING.md``).
 
-Each env has its own compiled model (70 ms to build; a family may change its model per episode,
+Each env has its own compiled model (about 25 ms to build; a family may change its model per episode,
 as Conveyor sets its belt speed) and its own data.
 
 Seeds: ``reset(seed=s)`` seeds env i with ``s + i`` (a list gives one seed per env), as
