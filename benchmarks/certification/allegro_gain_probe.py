@@ -40,6 +40,7 @@ def tuning_tasks() -> list[str]:
 def scale_fingers(env, k: float) -> None:
     """Finger servos kp × k, their joints' damping × √k (in place, before the first reset)."""
     m = env.model
+    assert m.nu == FINGERS + 6, f"{env.task_id}: expected Allegro's 16 + 6 actuators"
     m.actuator_gainprm[:FINGERS, 0] *= k
     m.actuator_biasprm[:FINGERS, 1] *= k
     dofs = m.jnt_dofadr[m.actuator_trnid[:FINGERS, 0]]
@@ -50,7 +51,6 @@ def replay(task_id: str, k: float) -> dict:
     import gymnasium as gym
 
     env = gym.make(task_id, start="nominal").unwrapped
-    assert env.model.nu == FINGERS + 6, f"{task_id}: expected Allegro's 16 + 6 actuators"
     scale_fingers(env, k)
     env.reset()
     reason, lift = "horizon", 0.0

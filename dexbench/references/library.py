@@ -62,13 +62,11 @@ class ReferenceEntry:
 
 def discover(data_root: Path | None | str = "auto") -> list[ReferenceEntry]:
     """Every reference: built-in ones, then the data root's, then imported ones (unique names)."""
-    from dexbench.assets.objects.catalogue import OBJECTS, lookup
+    from dexbench.assets.objects.catalogue import lookup
     from dexbench.references import dexycb, tcdm
 
     root = paths.data_root() if data_root == "auto" else data_root
-    out = [ReferenceEntry(info.short, BUILTIN, BUILTIN) for info in OBJECTS]
-    out += [ReferenceEntry(info.short, name, BUILTIN_CARRY) for name in CARRY_NAMES
-            for info in OBJECTS]
+    out = _builtin_entries()
     for entry in dexycb.discover_vividex(root):
         try:
             short = lookup(entry.object_name).short
@@ -162,15 +160,14 @@ SOURCE_MESH = {BUILTIN: "procedural", BUILTIN_CARRY: "procedural", "dexycb": "yc
                "dexycb_raw": "ycb", "tcdm": "grab", TCDM_ARTICULATED: "auto", "certified": "ycb"}
 
 
-def _builtin_entry(object_short: str, name: str) -> ReferenceEntry | None:
-    """The built-in entry (object, name), as `discover` makes it, or None."""
+def _builtin_entries() -> list[ReferenceEntry]:
+    """The built-in references (no data needed): each object's canonical one, then its carry
+    variants."""
     from dexbench.assets.objects.catalogue import OBJECTS
 
-    if name != BUILTIN and name not in CARRY_NAMES:
-        return None
-    if not any(info.short == object_short for info in OBJECTS):
-        return None
-    return ReferenceEntry(object_short, name, BUILTIN if name == BUILTIN else BUILTIN_CARRY)
+    return ([ReferenceEntry(info.short, BUILTIN, BUILTIN) for info in OBJECTS]
+            + [ReferenceEntry(info.short, name, BUILTIN_CARRY) for name in CARRY_NAMES
+               for info in OBJECTS])
 
 
 def hands_for(entry: ReferenceEntry) -> tuple[str, ...]:
@@ -183,9 +180,9 @@ def hands_for(entry: ReferenceEntry) -> tuple[str, ...]:
 
 def find(object_short: str, name: str) -> ReferenceEntry:
     """The entry for (object, reference name), or `UnknownTaskError` saying what exists."""
-    builtin = _builtin_entry(object_short, name)
-    if builtin is not None:  # `discover` lists these first and always: no need to scan the data
-        return builtin
+    for entry in _builtin_entries():  # `discover` lists these first and always: no data scan
+        if entry.object == object_short and entry.name == name:
+            return entry
     for entry in discover():
         if entry.object == object_short and entry.name == name:
             return entry

@@ -102,8 +102,8 @@ def check_actions(actions: np.ndarray, shape: tuple[int, ...], task_id: str,
     (rows where ``skip`` is True are not checked): one vectorised test, then row by row only
     when it fails."""
     if actions.dtype.kind in "fiu" and actions.shape[1:] == shape:
-        finite = np.isfinite(actions).reshape(len(actions), -1).all(axis=1)
-        if finite.all() or (skip is not None and (finite | skip).all()):
+        ok = np.isfinite(actions).reshape(len(actions), -1).all(axis=1)
+        if (ok if skip is None else ok | skip).all():
             return
     for i, row in enumerate(actions):
         if skip is None or not skip[i]:
@@ -162,8 +162,7 @@ class DexVectorEnv(VectorEnv):
         check_actions(actions, self.single_action_space.shape, self.task_id, skip=self._autoreset)
         # Each env's step (controls, physics, reward, observation), or its autoreset, on the
         # threads: one env's Python overlaps another's physics.
-        self._actions = actions
-        results = self.pool.map(self._advance, list(range(self.num_envs)))
+        results = self.pool.map(self._advance, list(enumerate(actions)))
         obs = np.zeros(self.observation_space.shape, dtype=self.observation_space.dtype)
         rewards = np.zeros(self.num_envs)
         terminated = np.zeros(self.num_envs, dtype=bool)
@@ -178,13 +177,14 @@ class DexVectorEnv(VectorEnv):
         self._autoreset = terminated | truncated
         return obs, rewards, terminated, truncated, infos
 
-    def _advance(self, i: int):
+    def _advance(self, item: tuple[int, np.ndarray]):
         """Env i's whole step (`DexEnv.begin_step`, its physics, `DexEnv.end_step`), or its
         autoreset (a new start from the env's own stream)."""
+        i, action = item
         env = self.envs[i]
         if self._autoreset[i]:
             return env.reset(options={"start": env.start})
-        env.begin_step(self._actions[i])
+        env.begin_step(action)
         _physics(env)
         return env.end_step()
 
